@@ -1,0 +1,131 @@
+"""The ``skelfuse`` command line. Each subcommand parses, calls one library function, reports.
+
+Heavy modules are imported inside the subcommand that needs them, so ``skelfuse --help``
+answers at once. Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 anything
+else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from . import __version__
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_BAD_INPUT = 2
+
+INPUT_HELP = "input files; NAME=PATH names the camera (default: the file's stem)"
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    import json
+
+    from .io import read_recording
+    from .summary import describe_recording, format_report
+
+    report = describe_recording(read_recording(args.files))
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_report(report))
+    return EXIT_OK
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from .io import read_recording, write
+    from .io.native import write_native
+
+    recording = read_recording(args.inputs)
+    if args.compress:
+        write_native(recording, args.output, compress=True)
+    else:
+        write(recording, args.output)
+    frames = sum(s.n_frames for s in recording.streams())
+    print(f"wrote {args.output}: {len(recording.cameras)} camera(s), {frames} frames")
+    return EXIT_OK
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    for line in run_demo(args.output):
+        print(line, flush=True)
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="skelfuse",
+        description="Fuse the skeletons seen by several depth cameras into one skeleton per "
+        "person.",
+    )
+    parser.add_argument("--version", action="version", version=f"skelfuse {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of failures")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    info = commands.add_parser("info", help="what recordings hold, and whether they are in sync")
+    info.add_argument("files", nargs="+", metavar="FILE", help=INPUT_HELP)
+    info.add_argument("--json", action="store_true", help="print the facts as JSON")
+    info.set_defaults(run=_cmd_info)
+
+    convert = commands.add_parser(
+        "convert", help="convert between formats; OUT's extension picks the format",
+        description="Convert recordings. OUT.csv: the per-camera CSV layout "
+        "(frame,time,body,joint,x,y,z,camera,state); OUT.skeleton: NTU RGB+D (one Kinect v2 "
+        "camera); OUT.skf (or any other extension): the native skelfuse recording.",
+    )
+    convert.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
+    convert.add_argument("-o", "--output", required=True, metavar="OUT", help="output file")
+    convert.add_argument("--compress", action="store_true",
+                         help="deflate a native recording (smaller, slower to load)")
+    convert.set_defaults(run=_cmd_convert)
+
+    demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
+    demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",
+                      help="folder for the outputs (default: ./skelfuse-demo)")
+    demo.set_defaults(run=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="skelfuse: %(message)s",
+    )
+    from .errors import InputError
+
+    try:
+        return args.run(args)
+    except InputError as error:
+        print(f"skelfuse {args.command}: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("skelfuse: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except OSError as error:
+        # output folder missing, disk full, permission denied: the user can fix these
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"skelfuse {args.command}: {where}{error.strerror or error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as error:
+        if args.debug:
+            raise
+        print(f"skelfuse {args.command}: internal error: {type(error).__name__}: {error} "
+              "(run with --debug for the traceback, and please report it)", file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""Readers and writers of every input and output format, chosen by content.
+
+Each format module provides ``sniff(head, path) -> bool`` (does this file look like mine?) and
+``read(path, name) -> list[CameraStream]`` (or, for the native format, a whole
+:class:`~skelfuse.recording.Recording`). :func:`read_recording` turns command-line inputs
+(``PATH`` or ``NAME=PATH``) into one recording.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Sequence
+from os import PathLike, fspath
+
+from ..errors import InputError
+from ..recording import CameraStream, Recording
+
+__all__ = ["FORMATS", "detect_format", "parse_input", "read_file", "read_recording", "write"]
+
+#: Format name -> module (inside :mod:`skelfuse.io`), in the order they are sniffed.
+FORMATS: dict[str, str] = {
+    "native": "native",
+    "ntu": "ntu",
+    "azure-json": "azure_json",
+    "nw-ucla": "nwucla",
+    "azure-csv": "azure_csv",
+    "csv": "csv",
+}
+
+_HEAD_BYTES = 4096
+
+
+def _module(fmt: str):
+    return importlib.import_module(f".{FORMATS[fmt]}", __name__)
+
+
+def parse_input(spec: str) -> tuple[str | None, str]:
+    """Split ``NAME=PATH`` into ``(NAME, PATH)``; a plain path gives ``(None, PATH)``.
+
+    A path that exists as given wins over the split, so a file whose name holds ``=`` still
+    reads.
+    """
+    if "=" in spec and not os.path.exists(spec):
+        name, path = spec.split("=", 1)
+        if name and path:
+            return name, path
+    return None, spec
+
+
+def detect_format(path: str | PathLike[str]) -> str:
+    """Name of the format of ``path``, decided from its content (and extension where shared)."""
+    path = fspath(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(_HEAD_BYTES)
+    except IsADirectoryError:
+        raise InputError("is a folder, not a recording", path) from None
+    except OSError as error:
+        raise InputError(f"cannot read: {error.strerror}", path) from None
+    if not head.strip():
+        raise InputError("empty file", path)
+    for fmt in FORMATS:
+        if _module(fmt).sniff(head, path):
+            return fmt
+    raise InputError(
+        "unrecognised format (expected an NTU .skeleton, Azure Kinect JSON or CSV, "
+        "Northwestern-UCLA JSON, skelfuse CSV or a skelfuse recording)",
+        path,
+    )
+
+
+def read_file(path: str | PathLike[str], name: str | None = None) -> Recording:
+    """Read one file of any supported format into a :class:`Recording`.
+
+    ``name`` renames the camera of a single-camera file (the default is the file's stem).
+    """
+    path = fspath(path)
+    fmt = detect_format(path)
+    result = _module(fmt).read(path, name)
+    if isinstance(result, Recording):
+        if name is not None:
+            if len(result.cameras) != 1:
+                raise InputError(
+                    f"NAME=PATH names one camera, but the file holds {len(result.cameras)}", path
+                )
+            stream = result.streams()[0].renamed(name)
+            result = Recording({name: stream}, result.calibration, result.truth, result.metadata)
+        return result
+    streams: list[CameraStream] = result
+    if name is not None:
+        if len(streams) != 1:
+            raise InputError(f"NAME=PATH names one camera, but the file holds {len(streams)}", path)
+        streams = [streams[0].renamed(name)]
+    return Recording.from_streams(streams, metadata={"sources": [path]})
+
+
+def read_recording(inputs: Sequence[str | PathLike[str]]) -> Recording:
+    """Read command-line inputs (``PATH`` or ``NAME=PATH``) into one recording.
+
+    Cameras keep input order. Calibration and ground truth come from the inputs that carry
+    them (native recordings); two inputs carrying them is an error.
+    """
+    if not inputs:
+        raise InputError("no input files given")
+    streams: list[CameraStream] = []
+    calibration = truth = None
+    metadata: dict = {"sources": []}
+    for spec in inputs:
+        name, path = parse_input(fspath(spec))
+        part = read_file(path, name)
+        streams.extend(part.streams())
+        metadata["sources"].append(path)
+        for attr in ("calibration", "truth"):
+            value = getattr(part, attr)
+            if value is None:
+                continue
+            if (calibration if attr == "calibration" else truth) is not None:
+                raise InputError(f"more than one input carries a {attr}", path)
+            if attr == "calibration":
+                calibration = value
+            else:
+                truth = value
+    return Recording.from_streams(streams, calibration=calibration, truth=truth, metadata=metadata)
+
+
+def write(recording: Recording, path: str | PathLike[str]) -> None:
+    """Write ``recording`` in the format ``path``'s extension picks (atomically).
+
+    ``.csv`` writes the per-camera CSV layout, ``.skeleton`` the NTU format (one Kinect v2
+    camera), anything else (``.skf`` by convention) the native recording.
+    """
+    path = fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".csv":
+        from .csv import write_camera_csv
+
+        write_camera_csv(recording.streams(), path)
+    elif ext == ".skeleton":
+        from .ntu import write_ntu
+
+        if len(recording.cameras) != 1:
+            raise InputError(
+                f"an NTU .skeleton file holds one camera, the input has {len(recording.cameras)}; "
+                "convert each camera on its own",
+                path,
+            )
+        write_ntu(recording.streams()[0], path)
+    elif ext in (".json", ".txt", ".bvh"):
+        raise InputError(f"cannot write {ext} files (write .csv, .skeleton or .skf)", path)
+    else:
+        from .native import write_native
+
+        write_native(recording, path)

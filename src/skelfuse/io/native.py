@@ -1,0 +1,246 @@
+"""skelfuse's native recording format (``.skf``): a ZIP of a JSON manifest and ``.npy`` arrays.
+
+Everything about the layout is in ``docs/format.md``; in short::
+
+    skelfuse.json                   manifest: format name, version, cameras, calibration, truth
+    cameras/0/timestamps.npy        (T,)        float64 s
+    cameras/0/positions.npy         (T,B,J,3)   float64 m, camera frame, NaN where absent
+    cameras/0/states.npy            (T,B,J)     uint8
+    cameras/0/body_ids.npy          (T,B)       int64, -1 empty slot
+    cameras/0/orientations.npy      (T,B,J,4)   float64 w,x,y,z (optional)
+    truth/timestamps.npy, truth/positions.npy (T,P,J,3), truth/person_ids.npy (optional)
+
+Members are stored uncompressed by default, so an hour of four cameras at 30 Hz loads in a
+fraction of a second; ``compress=True`` deflates them for archiving. Any tool that reads ZIP
+and ``.npy`` (numpy, or a few lines of C) reads the format.
+"""
+
+from __future__ import annotations
+
+import datetime
+import io
+import json
+import struct
+import zipfile
+import zlib
+from os import PathLike, fspath
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..recording import CameraStream, GroundTruth, Recording
+from .atomic import atomic_open
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "read", "read_native", "sniff", "write_native"]
+
+FORMAT_NAME = "skelfuse-recording"
+FORMAT_VERSION = 1
+MANIFEST = "skelfuse.json"
+
+_CAMERA_ARRAYS = {
+    "timestamps": np.float64,
+    "positions": np.float64,
+    "states": np.uint8,
+    "body_ids": np.int64,
+}
+
+
+def sniff(head: bytes, path: str) -> bool:
+    """A ZIP whose first member is the skelfuse manifest."""
+    return head.startswith(b"PK\x03\x04") and MANIFEST.encode() in head[:200]
+
+
+def read(path: str, name: str | None) -> Recording:
+    """Format protocol entry point: the whole recording."""
+    return read_native(path)
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def write_native(
+    recording: Recording, path: str | PathLike[str], *, compress: bool = False
+) -> None:
+    """Write ``recording`` as a native ``.skf`` file (atomically).
+
+    Parameters
+    ----------
+    compress:
+        Deflate the arrays (smaller, slower to load). Off by default.
+    """
+    from .. import __version__
+
+    cameras = []
+    for stream in recording.streams():
+        cameras.append({
+            "name": stream.name,
+            "skeleton": stream.skeleton.name,
+            "source_format": stream.source_format,
+            "timestamps_nominal": stream.timestamps_nominal,
+            "frames": stream.n_frames,
+            "body_slots": stream.n_bodies,
+            "orientations": stream.orientations is not None,
+            "metadata": stream.metadata,
+        })
+    truth = recording.truth
+    manifest: dict[str, Any] = {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "generator": f"skelfuse {__version__}",
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "cameras": cameras,
+        "calibration": None if recording.calibration is None else recording.calibration.to_json(),
+        "truth": None if truth is None else {
+            "skeleton": truth.skeleton.name,
+            "frames": int(truth.timestamps.shape[0]),
+            "persons": int(truth.person_ids.shape[0]),
+        },
+        "metadata": recording.metadata,
+    }
+    try:
+        manifest_text = json.dumps(manifest, indent=1, allow_nan=False)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"metadata cannot be stored as JSON: {error}", fspath(path)) from None
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with atomic_open(path, "wb") as f, zipfile.ZipFile(f, "w", compression=method,
+                                                       allowZip64=True) as archive:
+        # the manifest goes first and uncompressed, so sniffing finds its name in the head
+        archive.writestr(MANIFEST, manifest_text, compress_type=zipfile.ZIP_STORED)
+        for k, stream in enumerate(recording.streams()):
+            for field in (*_CAMERA_ARRAYS, "orientations"):
+                array = getattr(stream, field)
+                if array is not None:
+                    archive.writestr(f"cameras/{k}/{field}.npy", _npy_bytes(array))
+        if truth is not None:
+            for field in ("timestamps", "positions", "person_ids"):
+                archive.writestr(f"truth/{field}.npy", _npy_bytes(getattr(truth, field)))
+
+
+def read_native(path: str | PathLike[str]) -> Recording:
+    """Read a native ``.skf`` recording, checking its manifest and every array's shape."""
+    from ..calibration import Calibration
+
+    path = fspath(path)
+    try:
+        archive = zipfile.ZipFile(path)
+    except OSError as error:
+        raise InputError(f"cannot read: {error.strerror}", path) from None
+    except zipfile.BadZipFile:
+        raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)", path) from None
+    with archive:
+        manifest = _manifest(archive, path)
+        streams = []
+        for k, entry in enumerate(manifest["cameras"]):
+            arrays = {
+                field: _array(archive, f"cameras/{k}/{field}.npy", dtype, path)
+                for field, dtype in _CAMERA_ARRAYS.items()
+            }
+            if entry.get("orientations"):
+                arrays["orientations"] = _array(
+                    archive, f"cameras/{k}/orientations.npy", np.float64, path
+                )
+            try:
+                stream = CameraStream(
+                    name=str(entry["name"]),
+                    skeleton=str(entry["skeleton"]),
+                    source_format=str(entry.get("source_format", "unknown")),
+                    timestamps_nominal=bool(entry.get("timestamps_nominal", False)),
+                    metadata=dict(entry.get("metadata") or {}),
+                    **arrays,
+                )
+            except (KeyError, TypeError, ValueError) as error:
+                raise InputError(f"camera {k} is inconsistent: {error}", path) from None
+            streams.append(stream.validate(path))
+        truth = None
+        if manifest.get("truth"):
+            try:
+                truth = GroundTruth(
+                    timestamps=_array(archive, "truth/timestamps.npy", np.float64, path),
+                    positions=_array(archive, "truth/positions.npy", np.float64, path),
+                    person_ids=_array(archive, "truth/person_ids.npy", np.int64, path),
+                    skeleton=str(manifest["truth"]["skeleton"]),
+                )
+            except (KeyError, TypeError, ValueError) as error:
+                raise InputError(f"ground truth is inconsistent: {error}", path) from None
+        calibration = None
+        if manifest.get("calibration"):
+            calibration = Calibration.from_json(manifest["calibration"], path)
+    metadata = manifest.get("metadata") or {}
+    return Recording.from_streams(streams, calibration=calibration, truth=truth,
+                                  metadata=dict(metadata))
+
+
+def _manifest(archive: zipfile.ZipFile, path: str) -> dict[str, Any]:
+    try:
+        manifest = json.loads(archive.read(MANIFEST).decode("utf-8"))
+    except KeyError:
+        raise InputError(f"not a skelfuse recording: no {MANIFEST} inside", path) from None
+    except (zipfile.BadZipFile, UnicodeDecodeError, json.JSONDecodeError, EOFError, OSError):
+        raise InputError(f"damaged skelfuse recording: {MANIFEST} unreadable", path) from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
+        raise InputError("not a skelfuse recording: wrong format name in the manifest", path)
+    version = manifest.get("version")
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise InputError(
+            f"recording format version {version!r}: this skelfuse reads up to version "
+            f"{FORMAT_VERSION}; upgrade skelfuse", path,
+        )
+    if not isinstance(manifest.get("cameras"), list):
+        raise InputError("damaged manifest: no camera list", path)
+    return manifest
+
+
+def _array(archive: zipfile.ZipFile, member: str, dtype, path: str) -> np.ndarray:
+    """One ``.npy`` member as an array of ``dtype``, its CRC checked.
+
+    Stored (uncompressed) members are read straight from the file into the array's memory,
+    which is what makes loading an hour of data take a fraction of a second.
+    """
+    try:
+        info = archive.getinfo(member)
+    except KeyError:
+        raise InputError(f"damaged skelfuse recording: {member} is missing", path) from None
+    try:
+        if info.compress_type == zipfile.ZIP_STORED:
+            data = _stored_bytes(info, path)
+        else:
+            data = bytearray(archive.read(member))
+        header = io.BytesIO(bytes(memoryview(data)[:_MAX_NPY_HEADER]))
+        version = np.lib.format.read_magic(header)
+        if version == (1, 0):
+            shape, fortran, file_dtype = np.lib.format.read_array_header_1_0(header)
+        else:
+            shape, fortran, file_dtype = np.lib.format.read_array_header_2_0(header)
+    except (zipfile.BadZipFile, ValueError, EOFError, OSError, zlib.error) as error:
+        raise InputError(f"damaged skelfuse recording: {member}: {error}", path) from None
+    if file_dtype != dtype or fortran:
+        raise InputError(f"{member}: expected C-ordered {np.dtype(dtype)}, got {file_dtype}", path)
+    count = int(np.prod(shape, dtype=np.int64))
+    offset = header.tell()
+    if offset + count * file_dtype.itemsize != len(data):
+        raise InputError(f"damaged skelfuse recording: {member} has the wrong size", path)
+    return np.frombuffer(data, dtype=file_dtype, count=count, offset=offset).reshape(shape)
+
+
+_MAX_NPY_HEADER = 65536 + 16
+
+
+def _stored_bytes(info: zipfile.ZipInfo, path: str) -> bytearray:
+    """The bytes of an uncompressed member, read at its offset, CRC checked."""
+    with open(path, "rb") as f:
+        f.seek(info.header_offset)
+        local = f.read(30)
+        if len(local) != 30 or local[:4] != b"PK\x03\x04":
+            raise zipfile.BadZipFile(f"bad local header for {info.filename}")
+        name_length, extra_length = struct.unpack("<HH", local[26:30])
+        f.seek(info.header_offset + 30 + name_length + extra_length)
+        data = bytearray(info.file_size)
+        if f.readinto(data) != info.file_size:
+            raise zipfile.BadZipFile(f"{info.filename} is truncated")
+    if zlib.crc32(data) != info.CRC:
+        raise zipfile.BadZipFile(f"{info.filename} fails its CRC check")
+    return data
