@@ -23,7 +23,7 @@ import numpy as np
 from .errors import InputError
 from .io.atomic import atomic_write_text
 
-__all__ = ["CameraCalibration", "Calibration", "read_calibration", "write_calibration"]
+__all__ = ["Calibration", "CameraCalibration", "read_calibration", "write_calibration"]
 
 
 @dataclass(eq=False)
@@ -101,7 +101,8 @@ class Calibration:
             offset = entry.get("time_offset", 0.0)
             if not isinstance(offset, int | float) or not math.isfinite(offset):
                 raise InputError(f"camera {name!r}: time_offset must be a number", path)
-            extra = {k: v for k, v in entry.items() if k not in ("world_from_camera", "time_offset")}
+            extra = {k: v for k, v in entry.items()
+                     if k not in ("world_from_camera", "time_offset")}
             cameras[name] = CameraCalibration(matrix, float(offset), extra)
         normal = d = None
         if "floor" in data:
@@ -110,7 +111,8 @@ class Calibration:
                 normal = np.asarray(floor["normal"], dtype=np.float64)
                 d = float(floor.get("d", 0.0))
             except (TypeError, KeyError, ValueError):
-                raise InputError('floor: expected {"normal": [x, y, z], "d": number}', path) from None
+                raise InputError('floor: expected {"normal": [x, y, z], "d": number}',
+                                 path) from None
             if normal.shape != (3,) or not np.isfinite(normal).all() or not math.isfinite(d):
                 raise InputError("floor: normal must be 3 finite numbers and d finite", path)
             length = np.linalg.norm(normal)
@@ -127,7 +129,8 @@ def _matrix(value: Any, what: str, path: str | None) -> np.ndarray:
     try:
         matrix = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise InputError(f"{what}: world_from_camera must be a 4x4 array of numbers", path) from None
+        raise InputError(f"{what}: world_from_camera must be a 4x4 array of numbers",
+                         path) from None
     if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
         raise InputError(
             f"{what}: world_from_camera must be 4x4 finite numbers, got shape {matrix.shape}", path

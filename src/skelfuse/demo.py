@@ -140,7 +140,7 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     yield (f"demo: a person walking on the spot and turning, {times.size} frames at 30 Hz, "
            f"seen by {len(cameras)} Kinect v2 cameras 90° apart (1 cm noise)")
     paths = {fmt: os.path.join(output, f"demo{fmt}") for fmt in (".skf", ".csv")}
-    for fmt, path in paths.items():
+    for path in paths.values():
         write(recording, path)
         back = read_file(path)
         exact = back.equals(recording, orientations=False)

@@ -193,7 +193,8 @@ class CameraStream:
             k = int(np.flatnonzero(steps <= 0)[0]) + 1
             kind = "duplicate" if steps[k - 1] == 0 else "non-monotonic"
             raise InputError(
-                f"{kind} timestamp {self.timestamps[k]!r} s after {self.timestamps[k - 1]!r} s",
+                f"{kind} timestamp {float(self.timestamps[k])!r} s after "
+                f"{float(self.timestamps[k - 1])!r} s",
                 where,
                 frame=k,
             )
@@ -362,6 +363,7 @@ class Recording:
     def equals(self, other: Recording, *, orientations: bool = True) -> bool:
         """True when both hold identical cameras (names, order and arrays)."""
         return list(self.cameras) == list(other.cameras) and all(
-            a.equals(b, orientations=orientations) for a, b in zip(self.streams(), other.streams(), strict=True)
+            a.equals(b, orientations=orientations)
+            for a, b in zip(self.streams(), other.streams(), strict=True)
         )
 

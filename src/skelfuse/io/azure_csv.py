@@ -36,7 +36,8 @@ import numpy as np
 from ..errors import InputError
 from ..recording import STATE_TRACKED, CameraStream, assign_slots
 from ..skeletons import AZURE_KINECT
-from .azure_json import CONFIDENCE_TO_STATE, azure_to_camera, read_text
+from ._text import read_text
+from .azure_json import CONFIDENCE_TO_STATE, azure_to_camera
 
 __all__ = ["read", "sniff"]
 
@@ -175,8 +176,7 @@ def _parse_header(line: str, path: str) -> _Header:
         component = match.group(2).lower()
         if component not in "cwxyz":
             raise InputError(
-                f"column {field!r}: unknown component ({match.group(2)}), expected c, x, y, z "
-                "or w",
+                f"column {field!r}: unknown component ({match.group(2)}), expected c, x, y, z or w",
                 path,
                 line=1,
             )
@@ -205,9 +205,7 @@ def _parse_header(line: str, path: str) -> _Header:
                 path,
                 line=1,
             )
-    columns = {
-        c: np.array([found[c][j] for j in range(_N_JOINTS)], dtype=np.intp) for c in found
-    }
+    columns = {c: np.array([found[c][j] for j in range(_N_JOINTS)], dtype=np.intp) for c in found}
     return _Header(names, content, columns, trailing)
 
 

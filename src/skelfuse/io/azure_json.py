@@ -21,15 +21,12 @@ levels (0 NONE, 1 LOW, 2 MEDIUM, 3 HIGH), which some recorders add, maps through
 Joint orientations are kept exactly as the source gave them, ``(w, x, y, z)`` in the Azure
 Kinect camera convention: they are *not* rotated into the Kinect v2 frame.
 
-This module also holds the small text and JSON helpers the other readers of this package use
-(:func:`read_text`, :func:`load_json`, :func:`json_top_level_keys`).
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import re
 from pathlib import Path
 from typing import Any
 
@@ -38,14 +35,12 @@ import numpy as np
 from ..errors import InputError
 from ..recording import STATE_TRACKED, CameraStream, assign_slots
 from ..skeletons import AZURE_KINECT
+from ._text import json_top_level_keys, load_json
 
 __all__ = [
     "CONFIDENCE_TO_STATE",
     "azure_to_camera",
-    "json_top_level_keys",
-    "load_json",
     "read",
-    "read_text",
     "sniff",
 ]
 
@@ -82,87 +77,6 @@ def azure_to_camera(positions_mm: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------
 # Helpers shared by the readers of this package
-
-
-def read_text(path: str) -> str:
-    """The whole file as text (UTF-8, an optional byte-order mark dropped).
-
-    Raises :class:`InputError` for an unreadable or empty file and for bytes that are not
-    UTF-8 (naming the line of the first bad byte).
-    """
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except IsADirectoryError:
-        raise InputError("is a folder, not a recording", path) from None
-    except OSError as error:
-        raise InputError(f"cannot read: {error.strerror}", path) from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        line = raw.count(b"\n", 0, error.start) + 1
-        raise InputError(
-            f"not UTF-8 text: byte 0x{raw[error.start]:02x} at offset {error.start}",
-            path,
-            line=line,
-        ) from None
-    if not text.strip():
-        raise InputError("empty file", path)
-    return text
-
-
-def load_json(path: str) -> Any:
-    """Parse the file as JSON; a syntax error (a truncated file) names its line.
-
-    ``NaN`` and ``Infinity`` literals parse to non-finite floats, which the readers reject
-    where they check numbers.
-    """
-    text = read_text(path)
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as error:
-        raise InputError(
-            f"not valid JSON (truncated?): {error.msg} at column {error.colno}",
-            path,
-            line=error.lineno,
-        ) from None
-    except RecursionError:
-        raise InputError("not valid JSON: nested too deeply", path) from None
-
-
-_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
-_JSON_COLON = re.compile(rb"\s*:")
-
-
-def json_top_level_keys(head: bytes) -> set[str] | None:
-    """Keys of the top-level JSON object seen in the first bytes of a file.
-
-    Returns ``None`` when ``head`` does not start (after whitespace and a byte-order mark)
-    with ``{``. Works on a truncated head: it reports the keys met so far. Never raises.
-    """
-    data = head.removeprefix(b"\xef\xbb\xbf").lstrip()
-    if not data.startswith(b"{"):
-        return None
-    keys: set[str] = set()
-    depth = 0
-    pos = 0
-    end = len(data)
-    while pos < end:
-        char = data[pos : pos + 1]
-        if char == b'"':
-            match = _JSON_STRING.match(data, pos)
-            if match is None:  # the head ends inside a string
-                break
-            pos = match.end()
-            if depth == 1 and _JSON_COLON.match(data, pos):
-                keys.add(match.group()[1:-1].decode("utf-8", "replace"))
-            continue
-        if char in (b"{", b"["):
-            depth += 1
-        elif char in (b"}", b"]"):
-            depth -= 1
-        pos += 1
-    return keys
 
 
 # --------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..recording import STATE_TRACKED, CameraStream, assign_slots
 from ..skeletons import skeleton_for_joint_names
+from ._text import first_unparsable
 from .atomic import atomic_open
 
 __all__ = ["read", "read_csv", "sniff", "write_camera_csv", "write_fused_csv"]
@@ -120,9 +121,8 @@ def read_csv(path: str | PathLike[str], name: str | None = None) -> list[CameraS
     else:
         cameras = None
         names = [Path(path).stem]
-    if name is not None:
-        if len(names) != 1:
-            raise InputError(f"NAME=PATH names one camera, but the file holds {len(names)}", path)
+    if name is not None and len(names) != 1:
+        raise InputError(f"NAME=PATH names one camera, but the file holds {len(names)}", path)
     streams = []
     for camera in names:
         select = np.ones(len(rows), bool) if cameras is None else cameras == camera
@@ -141,15 +141,10 @@ def _column(values: Sequence[str], dtype, what: str, lines: np.ndarray, path: st
     try:
         out = np.array(values, dtype=dtype) if dtype is np.float64 else _ints(values)
     except (ValueError, OverflowError):
-        for k, value in enumerate(values):
-            try:
-                float(value) if dtype is np.float64 else int(value)
-            except (ValueError, OverflowError):
-                break
-        raise InputError(
-            f"{what} {values[k].strip()[:30]!r} is not {'a number' if dtype is np.float64 else 'an integer'}",
-            path, line=int(lines[k]),
-        ) from None
+        k = first_unparsable(values, float if dtype is np.float64 else int)
+        kind = "a number" if dtype is np.float64 else "an integer"
+        raise InputError(f"{what} {values[k].strip()[:30]!r} is not {kind}", path,
+                         line=int(lines[k])) from None
     if dtype is np.float64 and not np.isfinite(out).all():
         k = int(np.flatnonzero(~np.isfinite(out))[0])
         raise InputError(f"{what} {values[k].strip()!r} is not a finite number", path,
@@ -182,16 +177,18 @@ def _build_stream(
         culprit = [k for k, j in enumerate(joint_names) if repr(str(j)) in error.message]
         line = int(lines[joint_first[culprit[0]]]) if culprit else None
         raise error.located(path, line=line) from None
-    joint_index = skeleton.indices([str(j) for j in joint_names])[np.searchsorted(joint_names, joints)]
+    file_to_skeleton = skeleton.indices([str(j) for j in joint_names])
+    joint_index = file_to_skeleton[np.searchsorted(joint_names, joints)]
 
     frame_numbers, frame_row = np.unique(frames, return_inverse=True)
     frame_time = np.full(frame_numbers.size, np.nan)
-    frame_time[frame_row] = times
+    frame_time[frame_row[::-1]] = times[::-1]  # the first row of each frame sets its time
     mismatch = frame_time[frame_row] != times
     if mismatch.any():
         k = int(np.flatnonzero(mismatch)[0])
         raise InputError(
-            f"frame {frames[k]} of camera {name!r} has two different times", path, line=int(lines[k])
+            f"frame {frames[k]} of camera {name!r} has two different times", path,
+            line=int(lines[k]),
         )
     steps = np.diff(frame_time)
     if (steps <= 0).any():
@@ -199,8 +196,8 @@ def _build_stream(
         k = int(np.flatnonzero(frame_row == f)[0])
         kind = "duplicate" if steps[f - 1] == 0 else "non-monotonic"
         raise InputError(
-            f"{kind} time {frame_time[f]!r} s at frame {frame_numbers[f]} of camera {name!r} "
-            f"(frame {frame_numbers[f - 1]} is at {frame_time[f - 1]!r} s)",
+            f"{kind} time {float(frame_time[f])!r} s at frame {frame_numbers[f]} of camera "
+            f"{name!r} (frame {frame_numbers[f - 1]} is at {float(frame_time[f - 1])!r} s)",
             path, line=int(lines[k]),
         )
 
@@ -220,7 +217,7 @@ def _build_stream(
 
     n_frames, n_slots = body_ids.shape
     flat = (frame_row * n_slots + body_slot) * skeleton.n_joints + joint_index
-    unique_flat, first, counts = np.unique(flat, return_index=True, return_counts=True)
+    unique_flat, counts = np.unique(flat, return_counts=True)
     if (counts > 1).any():
         k = int(np.sort(np.flatnonzero(np.isin(flat, unique_flat[counts > 1])))[1])
         raise InputError(

@@ -130,7 +130,8 @@ def read_native(path: str | PathLike[str]) -> Recording:
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
     except zipfile.BadZipFile:
-        raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)", path) from None
+        raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)",
+                         path) from None
     with archive:
         manifest = _manifest(archive, path)
         streams = []

@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import InputError
 from ..recording import NOMINAL_RATE_HZ, CameraStream, assign_slots
 from ..skeletons import KINECT_V2
+from ._text import first_unparsable
 from .atomic import atomic_open
 
 __all__ = ["read", "read_ntu", "sniff", "write_ntu"]
@@ -205,12 +206,7 @@ def _to_numbers(
             else f"field {field + 1} is not a finite number"
         )
     except ValueError:
-        # find the first token numpy refused
-        for index, token in enumerate(tokens):
-            try:
-                float(token)
-            except ValueError:
-                break
+        index = first_unparsable(tokens, float)
         body, rest = divmod(index, N_JOINTS * FIELDS_PER_JOINT)
         joint, field = divmod(rest, FIELDS_PER_JOINT)
         problem = f"field {field + 1} is {tokens[index][:30]!r}, not a number"

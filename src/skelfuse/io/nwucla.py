@@ -27,10 +27,15 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import NOMINAL_RATE_HZ, STATE_NOT_TRACKED, STATE_TRACKED, CameraStream
-from ..recording import assign_slots
+from ..recording import (
+    NOMINAL_RATE_HZ,
+    STATE_NOT_TRACKED,
+    STATE_TRACKED,
+    CameraStream,
+    assign_slots,
+)
 from ..skeletons import KINECT_V1
-from .azure_json import json_top_level_keys, load_json
+from ._text import json_top_level_keys, load_json
 
 __all__ = ["read", "sniff"]
 

@@ -1,0 +1,49 @@
+"""Shared fixtures: where the real recordings are, and small synthetic streams."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from skelfuse.recording import CameraStream
+
+#: ../shared/data beside the project root (CI lays it there, read-only).
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def shared(*parts: str) -> Path:
+    """Path inside ../shared/data, skipping the test with a reason when it is absent."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"real data not present: {path} (the shared data folder lies beside the "
+                    "project root in CI)")
+    return path
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    return shared()
+
+
+def make_stream(
+    name: str = "cam",
+    n_frames: int = 5,
+    n_bodies: int = 1,
+    skeleton: str = "kinect_v2",
+    seed: int = 0,
+    rate: float = 30.0,
+) -> CameraStream:
+    """A small random stream with every body present and a mix of states."""
+    from skelfuse.skeletons import get_skeleton
+
+    sk = get_skeleton(skeleton)
+    rng = np.random.default_rng(seed)
+    positions = rng.normal(size=(n_frames, n_bodies, sk.n_joints, 3)) + (0, 0, 2.5)
+    states = rng.integers(1, 3, size=(n_frames, n_bodies, sk.n_joints)).astype(np.uint8)
+    body_ids = np.tile(np.arange(n_bodies, dtype=np.int64) + 7, (n_frames, 1))
+    return CameraStream(
+        name=name, skeleton=sk, timestamps=np.arange(n_frames) / rate, positions=positions,
+        states=states, body_ids=body_ids,
+    )
