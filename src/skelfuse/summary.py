@@ -65,8 +65,9 @@ def sync_report(recording: Recording) -> list[dict[str, Any]]:
 
     Cameras without timestamps (NTU, Northwestern-UCLA) are synchronised when their frame
     counts agree, since their frame k is taken as one instant. Timestamped cameras are
-    compared by rate and start time: within 1 % in rate and half a frame period in start,
-    frame k of one pairs with frame k of the other.
+    synchronised when they run at the same rate (within 1 %) over overlapping times and each
+    frame of one has a frame of the other within a tenth of a period (hardware sync); one may
+    have started a few frames earlier.
     """
     pairs = []
     for a, b in combinations(recording.streams(), 2):
@@ -81,27 +82,43 @@ def sync_report(recording: Recording) -> list[dict[str, Any]]:
                 "timestamps: the views were cut separately and need a time offset"
             )
         else:
-            rate_a, rate_b = a.rate(), b.rate()
-            start = float(b.timestamps[0] - a.timestamps[0])
-            period = 1.0 / max(rate_a, rate_b)
-            same_rate = abs(rate_a - rate_b) <= 0.01 * max(rate_a, rate_b)
-            close = abs(start) <= period / 2
-            entry["start_difference_ms"] = start * 1e3
-            entry["synchronised"] = bool(same_rate and close)
-            if not same_rate:
-                entry["reason"] = f"rates differ ({rate_a:.2f} vs {rate_b:.2f} Hz)"
-            elif close:
-                entry["reason"] = (
-                    f"same rate ({rate_a:.2f} Hz), starts {start * 1e3:+.1f} ms apart "
-                    f"(frames {a.n_frames} vs {b.n_frames})"
-                )
-            else:
-                entry["reason"] = (
-                    f"same rate ({rate_a:.2f} Hz) but starts {start:+.3f} s apart: on different "
-                    "clocks or cut at different times; they need a time offset"
-                )
+            entry.update(_timestamp_sync(a, b))
         pairs.append(entry)
     return pairs
+
+
+def _timestamp_sync(a: CameraStream, b: CameraStream) -> dict[str, Any]:
+    """Judge two timestamped cameras: one clock, same rate, frames that pair up?"""
+    rate_a, rate_b = a.rate(), b.rate()
+    period = 1.0 / max(rate_a, rate_b)
+    start = float(b.timestamps[0] - a.timestamps[0])
+    out: dict[str, Any] = {"start_difference_ms": start * 1e3}
+    if abs(rate_a - rate_b) > 0.01 * max(rate_a, rate_b):
+        return {**out, "synchronised": False,
+                "reason": f"rates differ ({rate_a:.2f} vs {rate_b:.2f} Hz)"}
+    overlap = min(a.timestamps[-1], b.timestamps[-1]) - max(a.timestamps[0], b.timestamps[0])
+    shorter = min(a.timestamps[-1] - a.timestamps[0], b.timestamps[-1] - b.timestamps[0])
+    if overlap < 0.5 * shorter:
+        return {**out, "synchronised": False,
+                "reason": f"their timestamps overlap little (starts {start:+.3f} s apart): "
+                "different clocks or cut at different times; they need a time offset"}
+    # distance from each frame of a to the nearest frame of b, where both run
+    inside = (a.timestamps >= b.timestamps[0]) & (a.timestamps <= b.timestamps[-1])
+    times = a.timestamps[inside]
+    k = np.clip(np.searchsorted(b.timestamps, times), 1, b.n_frames - 1)
+    nearest = np.minimum(np.abs(times - b.timestamps[k - 1]), np.abs(times - b.timestamps[k]))
+    phase = float(np.median(nearest))
+    out["phase_ms"] = phase * 1e3
+    lead = round(start / period)
+    lead_text = "" if lead == 0 else (
+        f"; {b.name if lead < 0 else a.name} starts {abs(lead)} frame(s) earlier")
+    if phase <= 0.1 * period:
+        return {**out, "synchronised": True,
+                "reason": f"same rate ({rate_a:.2f} Hz), frames pair within "
+                f"{phase * 1e3:.1f} ms (median){lead_text}"}
+    return {**out, "synchronised": False,
+            "reason": f"same rate ({rate_a:.2f} Hz) but frames are {phase * 1e3:.1f} ms out of "
+            "phase: not hardware-synchronised; fusion pairs the nearest frames"}
 
 
 def describe_recording(recording: Recording) -> dict[str, Any]:

@@ -1,0 +1,131 @@
+"""The command line: info, convert, demo, and one-line errors with exit status 2."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import make_stream, shared
+
+from skelfuse.cli import main
+from skelfuse.io import read_file
+from skelfuse.io.csv import read_csv, write_camera_csv
+from skelfuse.io.ntu import write_ntu
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "skelfuse", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_help_imports_nothing_heavy():
+    """``skelfuse --help`` must be instant: the CLI module may not import numpy or a stage."""
+    code = ("import sys; from skelfuse.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('numpy', 'scipy', 'numba', 'matplotlib', 'aiohttp') or m.startswith('skelfuse.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "['skelfuse.cli']"
+    result = _run("--help")
+    assert result.returncode == 0 and "info" in result.stdout and "convert" in result.stdout
+
+
+def test_info_reports_format_frames_rate_bodies_and_states(capsys):
+    path = shared("ntu", "S001C003P008R002A058.skeleton")
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "NTU RGB+D .skeleton" in out
+    assert "frames    70, 2.33 s at 30.00 Hz (no timestamps: 30 Hz assumed)" in out
+    assert "2.00 per frame" in out
+    assert "% tracked" in out and "% inferred" in out
+
+
+def test_info_on_several_files_judges_synchronisation(capsys):
+    master = shared("azure_kinect_dual", "02_master", "positions_3d.csv")
+    sub = shared("azure_kinect_dual", "02_sub", "positions_3d.csv")
+    assert main(["info", "--json", f"master={master}", f"sub={sub}"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [c["name"] for c in report["cameras"]] == ["master", "sub"]
+    assert report["cameras"][1]["dropped_frames"] >= 1
+    assert report["sync"][0]["synchronised"] is True
+
+
+def test_two_unnamed_azure_files_ask_for_names(capsys):
+    master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")
+    sub = shared("azure_kinect_dual", "01_sub", "positions_3d.csv")
+    assert main(["info", str(master), str(sub)]) == 2
+    err = capsys.readouterr().err
+    assert "both called 'positions_3d'" in err and "NAME=PATH" in err
+
+
+def test_convert_writes_exactly_the_csv_input_layout(tmp_path, capsys):
+    source = shared("ntu", "S001C001P001R001A001.skeleton")
+    out = tmp_path / "out.csv"
+    assert main(["convert", f"front={source}", "-o", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "frame,time,body,joint,x,y,z,camera,state"
+    assert lines[1] == "0,0.0,72057594037931101,SpineBase,0.2181153,0.1725972,3.785547,front,2"
+    assert len(lines) == 1 + 103 * 25
+    (stream,) = read_csv(out)
+    assert stream.equals(read_file(source, "front").streams()[0], orientations=False)
+
+
+def test_convert_between_every_writable_format(tmp_path):
+    stream = make_stream("k2", n_frames=4)
+    ntu = tmp_path / "k2.skeleton"
+    write_ntu(stream, ntu)
+    for target in ("x.skf", "x.csv", "y.skeleton"):
+        assert main(["convert", str(ntu), "-o", str(tmp_path / target)]) == 0
+        back = read_file(tmp_path / target).streams()[0]
+        np.testing.assert_array_equal(back.positions, stream.positions)
+    assert main(["convert", str(ntu), "-o", str(tmp_path / "z.skf"), "--compress"]) == 0
+    assert read_file(tmp_path / "z.skf").streams()[0].n_frames == 4
+
+
+def test_several_cameras_cannot_go_into_one_skeleton_file(tmp_path, capsys):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    write_camera_csv([make_stream("a")], a)
+    write_camera_csv([make_stream("b")], b)
+    assert main(["convert", str(a), str(b), "-o", str(tmp_path / "c.skeleton")]) == 2
+    assert "holds one camera" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("content, message", [
+    ("", "empty file"),
+    ("hello world\n", "unrecognised format"),
+    ("3\n1\n", "truncated"),
+    ("frame,time,body,joint,x,y,z\n0,0.0,1,SpineBase,0.1,nan,3\n", "line 2: y 'nan'"),
+])
+def test_bad_input_is_one_line_on_stderr_and_exit_2(tmp_path, content, message):
+    path = tmp_path / "bad.skeleton"
+    path.write_text(content)
+    result = _run("info", str(path))
+    assert result.returncode == 2
+    assert result.stdout == ""
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr
+    assert str(path) in lines[0] and message in lines[0]
+
+
+def test_missing_files_and_output_folders_are_exit_2(tmp_path):
+    result = _run("info", str(tmp_path / "nope.csv"))
+    assert result.returncode == 2 and "nope.csv" in result.stderr
+    source = tmp_path / "a.csv"
+    write_camera_csv([make_stream()], source)
+    result = _run("convert", str(source), "-o", str(tmp_path / "no" / "such" / "x.csv"))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "no").exists()
+    assert _run("frobnicate").returncode == 2
+
+
+def test_demo_runs_with_no_files_and_writes_its_outputs(tmp_path):
+    out = tmp_path / "demo"
+    result = _run("demo", "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "read it back: exact" in result.stdout
+    assert "NOT exact" not in result.stdout
+    assert {"demo.skf", "demo.csv", "calibration.json"} <= set(os.listdir(out))
+    assert result.stdout.strip().splitlines()[-1].startswith("demo: best camera")
