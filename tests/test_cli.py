@@ -9,8 +9,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import make_stream, shared
 
+from conftest import make_stream, shared
 from skelfuse.cli import main
 from skelfuse.io import read_file
 from skelfuse.io.csv import read_csv, write_camera_csv

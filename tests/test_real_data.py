@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, shared
 
+from conftest import SHARED_DATA, shared
 from skelfuse.io import read_file, read_recording, write
 from skelfuse.io.csv import read_csv
 from skelfuse.io.native import read_native

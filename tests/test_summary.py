@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from conftest import make_stream
 
+from conftest import make_stream
 from skelfuse.recording import Recording
 from skelfuse.summary import describe_camera, sync_report
 
