@@ -13,7 +13,7 @@ from skelfuse.calibration import Calibration, CameraCalibration
 from skelfuse.errors import InputError
 from skelfuse.io import detect_format, read_file, write
 from skelfuse.io.native import read_native, write_native
-from skelfuse.recording import GroundTruth, Recording
+from skelfuse.recording import PoseSequence, Recording
 
 
 def _recording() -> Recording:
@@ -25,7 +25,7 @@ def _recording() -> Recording:
     calibration = Calibration({"a": CameraCalibration(np.eye(4)),
                                "b": CameraCalibration(pose, 0.25)},
                               floor_normal=np.array([0.0, 1.0, 0.0]), floor_d=0.0)
-    truth = GroundTruth(np.arange(9) / 30, np.random.default_rng(7).normal(size=(9, 1, 25, 3)),
+    truth = PoseSequence(np.arange(9) / 30, np.random.default_rng(7).normal(size=(9, 1, 25, 3)),
                         np.array([0]), "kinect_v2")
     return Recording.from_streams([a, b], calibration=calibration, truth=truth,
                                   metadata={"rig": "test"})

@@ -29,7 +29,7 @@ __all__ = [
     "STATE_NOT_TRACKED",
     "STATE_TRACKED",
     "CameraStream",
-    "GroundTruth",
+    "PoseSequence",
     "Recording",
     "assign_slots",
 ]
@@ -288,8 +288,8 @@ class CameraStream:
 
 
 @dataclass(eq=False)
-class GroundTruth:
-    """What really happened, for evaluation: ``(T, P, J, 3)`` metres in the world frame.
+class PoseSequence:
+    """Skeletons of people over time in the world frame: ground truth, or a fused estimate.
 
     Attributes
     ----------
@@ -329,14 +329,14 @@ class Recording:
     calibration:
         Optional :class:`~skelfuse.calibration.Calibration`.
     truth:
-        Optional :class:`GroundTruth` (simulated recordings carry it).
+        Optional ground truth as a :class:`PoseSequence` (simulated recordings carry it).
     metadata:
         Free-form JSON-serialisable extras.
     """
 
     cameras: dict[str, CameraStream]
     calibration: Any = None
-    truth: GroundTruth | None = None
+    truth: PoseSequence | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
 
     @classmethod

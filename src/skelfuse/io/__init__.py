@@ -60,6 +60,11 @@ def detect_format(path: str | PathLike[str]) -> str:
         raise InputError(f"cannot read: {error.strerror}", path) from None
     if not head.strip():
         raise InputError("empty file", path)
+    if head.lstrip().startswith(b"HIERARCHY"):
+        raise InputError(
+            "a BVH motion-capture file, not a camera recording: it is motion for "
+            "'skelfuse simulate --motion'", path,
+        )
     for fmt in FORMATS:
         if _module(fmt).sniff(head, path):
             return fmt

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import CameraStream, GroundTruth, Recording
+from ..recording import CameraStream, PoseSequence, Recording
 from .atomic import atomic_open
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "read", "read_native", "sniff", "write_native"]
@@ -159,7 +159,7 @@ def read_native(path: str | PathLike[str]) -> Recording:
         truth = None
         if manifest.get("truth"):
             try:
-                truth = GroundTruth(
+                truth = PoseSequence(
                     timestamps=_array(archive, "truth/timestamps.npy", np.float64, path),
                     positions=_array(archive, "truth/positions.npy", np.float64, path),
                     person_ids=_array(archive, "truth/person_ids.npy", np.int64, path),
