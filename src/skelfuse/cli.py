@@ -49,6 +49,23 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .sim.simulate import simulate_to_folder
+
+    written = simulate_to_folder(args.motion, args.rig, args.output, args.sensor, args.seed,
+                                 export=args.export, people=args.people)
+    print(f"simulated {args.rig} with {args.sensor} cameras (seed {args.seed}): "
+          f"wrote {len(written)} files into {args.output}")
+    return EXIT_OK
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from .report import evaluate_files
+
+    print(evaluate_files(args.estimate, args.truth, json_out=args.json))
+    return EXIT_OK
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -84,6 +101,34 @@ def build_parser() -> argparse.ArgumentParser:
     convert.add_argument("--compress", action="store_true",
                          help="deflate a native recording (smaller, slower to load)")
     convert.set_defaults(run=_cmd_convert)
+
+    simulate = commands.add_parser(
+        "simulate", help="real motion capture seen by a rig of simulated depth cameras",
+        description="Simulate a rig of depth cameras watching a motion clip. Writes "
+        "DIR/recording.skf (cameras, true calibration, ground truth), DIR/calibration.json "
+        "and DIR/truth.csv; with --export one file per camera.",
+    )
+    simulate.add_argument("--motion", required=True, metavar="CLIP",
+                          help="a BVH file or a shipped clip name (cmu_131_01)")
+    simulate.add_argument("--rig", required=True, metavar="RIG",
+                          help="front-1, thesis-90, thesis-facing, front-3, around-4, "
+                          "azure-pair or random:SEED")
+    simulate.add_argument("--sensor", default="kinect2", choices=["kinect1", "kinect2", "azure"])
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    simulate.add_argument("--people", type=int, default=1, help="people in the scene")
+    simulate.add_argument("-o", "--output", required=True, metavar="DIR")
+    simulate.add_argument("--export", choices=["skeleton", "csv"],
+                          help="also write one .skeleton (Kinect v2) or .csv file per camera")
+    simulate.set_defaults(run=_cmd_simulate)
+
+    evaluate = commands.add_parser(
+        "eval", help="judge fused skeletons against ground truth, beside the baselines")
+    evaluate.add_argument("estimate", metavar="ESTIMATE",
+                          help="fused skeletons (CSV: frame,time,body,joint,x,y,z)")
+    evaluate.add_argument("--truth", required=True, metavar="RECORDING",
+                          help="a recording with ground truth (skelfuse simulate's .skf)")
+    evaluate.add_argument("--json", metavar="OUT", help="also write every figure as JSON")
+    evaluate.set_defaults(run=_cmd_eval)
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",

@@ -315,7 +315,7 @@ class PoseSequence:
         self.person_ids = np.ascontiguousarray(self.person_ids, dtype=np.int64)
         expected = (self.timestamps.shape[0], self.person_ids.shape[0], self.skeleton.n_joints, 3)
         if self.positions.shape != expected:
-            raise ValueError(f"truth positions: expected {expected}, got {self.positions.shape}")
+            raise ValueError(f"pose positions: expected {expected}, got {self.positions.shape}")
 
 
 @dataclass(eq=False)

@@ -63,7 +63,11 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 
 
 def write_native(
-    recording: Recording, path: str | PathLike[str], *, compress: bool = False
+    recording: Recording,
+    path: str | PathLike[str],
+    *,
+    compress: bool = False,
+    created: str | None = "now",
 ) -> None:
     """Write ``recording`` as a native ``.skf`` file (atomically).
 
@@ -71,6 +75,9 @@ def write_native(
     ----------
     compress:
         Deflate the arrays (smaller, slower to load). Off by default.
+    created:
+        The manifest's creation time: ``"now"`` (UTC), a string of your own, or None to
+        leave it out, so that the same recording always gives the same bytes.
     """
     from .. import __version__
 
@@ -91,7 +98,6 @@ def write_native(
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "generator": f"skelfuse {__version__}",
-        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "cameras": cameras,
         "calibration": None if recording.calibration is None else recording.calibration.to_json(),
         "truth": None if truth is None else {
@@ -101,6 +107,10 @@ def write_native(
         },
         "metadata": recording.metadata,
     }
+    if created == "now":
+        manifest["created"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    elif created is not None:
+        manifest["created"] = created
     try:
         manifest_text = json.dumps(manifest, indent=1, allow_nan=False)
     except (TypeError, ValueError) as error:
@@ -109,15 +119,23 @@ def write_native(
     with atomic_open(path, "wb") as f, zipfile.ZipFile(f, "w", compression=method,
                                                        allowZip64=True) as archive:
         # the manifest goes first and uncompressed, so sniffing finds its name in the head
-        archive.writestr(MANIFEST, manifest_text, compress_type=zipfile.ZIP_STORED)
+        _put(archive, MANIFEST, manifest_text.encode(), zipfile.ZIP_STORED)
         for k, stream in enumerate(recording.streams()):
             for field in (*_CAMERA_ARRAYS, "orientations"):
                 array = getattr(stream, field)
                 if array is not None:
-                    archive.writestr(f"cameras/{k}/{field}.npy", _npy_bytes(array))
+                    _put(archive, f"cameras/{k}/{field}.npy", _npy_bytes(array), method)
         if truth is not None:
             for field in ("timestamps", "positions", "person_ids"):
-                archive.writestr(f"truth/{field}.npy", _npy_bytes(getattr(truth, field)))
+                _put(archive, f"truth/{field}.npy", _npy_bytes(getattr(truth, field)), method)
+
+
+def _put(archive: zipfile.ZipFile, name: str, data: bytes, method: int) -> None:
+    # a fixed member date keeps the bytes of a recording independent of when it was written
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = method
+    info.external_attr = 0o644 << 16
+    archive.writestr(info, data)
 
 
 def read_native(path: str | PathLike[str]) -> Recording:

@@ -1,0 +1,215 @@
+"""``skelfuse simulate``: real motion capture seen by a rig of simulated depth cameras.
+
+:func:`simulate` turns a motion clip (a BVH file or a shipped clip) into a
+:class:`~skelfuse.recording.Recording` with one stream per camera, the true extrinsics as its
+calibration and the true joints as its ground truth; :func:`simulate_to_folder` writes what
+``skelfuse simulate`` promises (INTERFACES.md). Runs are deterministic for a seed: the same
+arguments give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..calibration import Calibration, CameraCalibration, write_calibration
+from ..errors import InputError
+from ..recording import CameraStream, PoseSequence, Recording
+from .camera import simulate_camera
+from .rigs import make_rig
+from .sensors import ErrorModel, get_sensor
+
+__all__ = ["SimulationResult", "place_motion", "simulate", "simulate_to_folder"]
+
+#: Second and later people stand this far to the first one's side (metres, world x) ...
+PERSON_SPACING = 1.3
+
+
+@dataclass
+class SimulationResult:
+    """A simulated recording and the frames each camera dropped.
+
+    Attributes
+    ----------
+    recording:
+        Cameras (dropped frames removed), calibration (true extrinsics and clock offsets) and
+        ground truth ``(T, P, J, 3)`` in the world frame.
+    full_streams:
+        Each camera's stream with a frame for every truth frame (dropped ones empty): what a
+        format without timestamps, such as NTU ``.skeleton``, must hold to stay in step.
+    """
+
+    recording: Recording
+    full_streams: dict[str, CameraStream]
+
+
+def place_motion(positions: np.ndarray, facing: np.ndarray, root: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Move a clip so its path is centred on the origin and it starts facing +z.
+
+    ``positions`` ``(T, J, 3)`` and ``facing`` ``(T, 3)`` in a y-up world frame; returns both
+    moved. The floor stays at y = 0.
+    """
+    start = facing[: max(1, min(15, len(facing)))].mean(axis=0)
+    angle = np.arctan2(start[0], start[2])  # rotate the start heading onto +z
+    c, s = np.cos(-angle), np.sin(-angle)
+    rotation = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    positions = positions @ rotation.T
+    facing = facing @ rotation.T
+    path = positions[:, root, :]
+    middle = (np.nanmin(path, axis=0) + np.nanmax(path, axis=0)) / 2
+    middle[1] = 0.0
+    return positions - middle, facing
+
+
+def simulate(
+    motion: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    rig: str,
+    sensor: str = "kinect2",
+    seed: int = 0,
+    *,
+    people: int = 1,
+    errors: ErrorModel | None = None,
+) -> SimulationResult:
+    """Simulate ``rig`` of ``sensor`` cameras watching ``motion``.
+
+    Parameters
+    ----------
+    motion:
+        A BVH path or shipped clip name, or one per person.
+    rig:
+        A rig preset or ``random:SEED`` (see :mod:`skelfuse.sim.rigs`).
+    people:
+        How many people; with one clip for several people, each later person performs it
+        with a delay of a third of the clip, standing :data:`PERSON_SPACING` m aside.
+    errors:
+        Error model to use instead of the sensor preset's (e.g. ``without_errors()``).
+    """
+    from .retarget import load_motion
+
+    model = get_sensor(sensor)
+    clips = [motion] if isinstance(motion, str | os.PathLike) else list(motion)
+    if people < 1:
+        raise InputError(f"people must be at least 1, got {people}")
+    clips = (clips * people)[:people]
+    loaded = [load_motion(clip, skeleton=model.skeleton.name, rate=model.rate) for clip in clips]
+    frames = min(len(c.timestamps) for c in loaded)
+    root = model.skeleton.root
+    truth = np.full((frames, people, model.skeleton.n_joints, 3), np.nan)
+    facing = np.zeros((frames, people, 3))
+    for p, clip in enumerate(loaded):
+        positions, heading = place_motion(clip.positions, clip.facing, root)
+        shift = (p * len(positions)) // 3 if p and clips[p] == clips[0] else 0
+        positions = np.roll(positions, -shift, axis=0)[:frames]
+        heading = np.roll(heading, -shift, axis=0)[:frames]
+        positions = positions + np.array([PERSON_SPACING * p, 0.0, -0.4 * p])
+        truth[:, p] = positions
+        facing[:, p] = heading
+    times = np.arange(frames) / model.rate
+
+    path = truth[:, :, root, :].reshape(-1, 3)
+    centre = (np.nanmin(path, axis=0) + np.nanmax(path, axis=0)) / 2
+    centre[1] = 0.0
+    reach = float(np.nanmax(np.linalg.norm((path - centre)[:, [0, 2]], axis=1)))
+    cameras = make_rig(rig, centre=centre, distance=max(2.8, reach + 1.6))
+
+    streams, full, calibration = [], {}, {}
+    for k, (name, world_from_camera) in enumerate(cameras.items()):
+        rng = np.random.default_rng([seed, k])
+        stream, delivered, offset = simulate_camera(
+            name, world_from_camera, truth, facing, times, model, rng, errors)
+        full[name] = _emptied(stream, delivered)
+        streams.append(_kept(stream, delivered))
+        calibration[name] = CameraCalibration(world_from_camera, offset)
+    metadata = {
+        "simulation": {
+            "motion": [str(c.source) for c in loaded],
+            "rig": rig,
+            "sensor": model.name,
+            "seed": seed,
+            "people": people,
+        }
+    }
+    recording = Recording.from_streams(
+        streams,
+        calibration=Calibration(calibration, floor_normal=np.array([0.0, 1.0, 0.0]),
+                                floor_d=0.0, extra={"source": "simulation (true extrinsics)"}),
+        truth=PoseSequence(times, truth, np.arange(people), model.skeleton),
+        metadata=metadata,
+    )
+    return SimulationResult(recording, full)
+
+
+def _kept(stream: CameraStream, delivered: np.ndarray) -> CameraStream:
+    return CameraStream(
+        name=stream.name, skeleton=stream.skeleton, timestamps=stream.timestamps[delivered],
+        positions=stream.positions[delivered], states=stream.states[delivered],
+        body_ids=stream.body_ids[delivered], source_format=stream.source_format,
+        metadata=stream.metadata,
+    )
+
+
+def _emptied(stream: CameraStream, delivered: np.ndarray) -> CameraStream:
+    positions = stream.positions.copy()
+    states = stream.states.copy()
+    body_ids = stream.body_ids.copy()
+    positions[~delivered] = np.nan
+    states[~delivered] = 0
+    body_ids[~delivered] = -1
+    return CameraStream(
+        name=stream.name, skeleton=stream.skeleton, timestamps=stream.timestamps,
+        positions=positions, states=states, body_ids=body_ids,
+        source_format=stream.source_format, metadata=stream.metadata,
+    )
+
+
+def simulate_to_folder(
+    motion: str,
+    rig: str,
+    output: str | os.PathLike[str],
+    sensor: str = "kinect2",
+    seed: int = 0,
+    *,
+    export: str | None = None,
+    people: int = 1,
+) -> list[str]:
+    """Simulate and write into ``output``; returns the paths written.
+
+    Writes ``recording.skf`` (cameras, true calibration, ground truth), ``calibration.json``,
+    ``truth.csv`` (the output CSV layout, world frame) and, with ``export``, one file per
+    camera: ``<camera>.skeleton`` (NTU layout, Kinect v2 only; dropped frames are frames
+    without bodies so that frame k of every file is one instant) or ``<camera>.csv``.
+    """
+    from ..io.csv import write_camera_csv, write_fused_csv
+    from ..io.native import write_native
+    from ..io.ntu import write_ntu
+
+    if export not in (None, "skeleton", "csv"):
+        raise InputError(f"unknown export {export!r} (expected skeleton or csv)")
+    if export == "skeleton" and get_sensor(sensor).skeleton.name != "kinect_v2":
+        raise InputError(f"--export skeleton writes NTU RGB+D files, which hold Kinect v2 "
+                         f"joints; sensor {sensor!r} is not a Kinect v2")
+    result = simulate(motion, rig, sensor, seed, people=people)
+    recording = result.recording
+    os.makedirs(output, exist_ok=True)
+    written = []
+
+    def out(name: str) -> str:
+        path = os.path.join(output, name)
+        written.append(path)
+        return path
+
+    write_native(recording, out("recording.skf"), created=None)
+    write_calibration(recording.calibration, out("calibration.json"))
+    truth = recording.truth
+    write_fused_csv(out("truth.csv"), truth.timestamps, truth.positions, truth.person_ids,
+                    truth.skeleton.joint_names)
+    for name, stream in recording.cameras.items():
+        if export == "skeleton":
+            write_ntu(result.full_streams[name], out(f"{name}.skeleton"))
+        elif export == "csv":
+            write_camera_csv([stream], out(f"{name}.csv"))
+    return written
