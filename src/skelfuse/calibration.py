@@ -98,9 +98,9 @@ class Calibration:
             if not isinstance(entry, dict) or "world_from_camera" not in entry:
                 raise InputError(f'camera {name!r}: missing "world_from_camera"', path)
             matrix = _matrix(entry["world_from_camera"], f"camera {name!r}", path)
-            offset = entry.get("time_offset", 0.0)
-            if not isinstance(offset, int | float) or not math.isfinite(offset):
-                raise InputError(f"camera {name!r}: time_offset must be a number", path)
+            offset = _finite(entry.get("time_offset", 0.0))
+            if offset is None:
+                raise InputError(f"camera {name!r}: time_offset must be a finite number", path)
             extra = {k: v for k, v in entry.items()
                      if k not in ("world_from_camera", "time_offset")}
             cameras[name] = CameraCalibration(matrix, float(offset), extra)
@@ -110,7 +110,7 @@ class Calibration:
             try:
                 normal = np.asarray(floor["normal"], dtype=np.float64)
                 d = float(floor.get("d", 0.0))
-            except (TypeError, KeyError, ValueError):
+            except (TypeError, KeyError, ValueError, OverflowError, AttributeError):
                 raise InputError('floor: expected {"normal": [x, y, z], "d": number}',
                                  path) from None
             if normal.shape != (3,) or not np.isfinite(normal).all() or not math.isfinite(d):
@@ -125,10 +125,21 @@ class Calibration:
         return cls(cameras, normal, d, extra)
 
 
+def _finite(value: Any) -> float | None:
+    """``value`` as a finite float, or None when it is not a finite JSON number."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 def _matrix(value: Any, what: str, path: str | None) -> np.ndarray:
     try:
         matrix = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{what}: world_from_camera must be a 4x4 array of numbers",
                          path) from None
     if matrix.shape != (4, 4) or not np.isfinite(matrix).all():

@@ -41,14 +41,22 @@ STATE_TRACKED = 2
 #: Frame rate assumed for formats that carry no timestamps (NTU RGB+D, Northwestern-UCLA).
 NOMINAL_RATE_HZ = 30.0
 
+#: Most bodies one camera may report at once. Trackers follow up to six people (Kinect v2,
+#: Azure Kinect); the bound keeps a corrupt file from asking for a huge dense array.
+MAX_BODY_SLOTS = 16
 
-def assign_slots(ids_per_frame: Sequence[Sequence[int]]) -> tuple[np.ndarray, list[list[int]]]:
+
+def assign_slots(
+    ids_per_frame: Sequence[Sequence[int]], max_slots: int = MAX_BODY_SLOTS
+) -> tuple[np.ndarray, list[list[int]]]:
     """Give every body a slot that it keeps while it is seen.
 
     Parameters
     ----------
     ids_per_frame:
-        For each frame, the body ids in the order the source listed them.
+        For each frame, the body ids in the order the source listed them (int64 range).
+    max_slots:
+        More bodies than this at once raises :class:`InputError` naming the frame.
 
     Returns
     -------
@@ -60,7 +68,12 @@ def assign_slots(ids_per_frame: Sequence[Sequence[int]]) -> tuple[np.ndarray, li
     slot_of: dict[int, int] = {}
     slots: list[list[int]] = []
     n_slots = 0
-    for ids in ids_per_frame:
+    for t, ids in enumerate(ids_per_frame):
+        if len(ids) > max_slots:
+            raise InputError(
+                f"{len(ids)} bodies at once; at most {max_slots} are expected "
+                "(is the body column a body id?)", frame=t,
+            )
         present = set(ids)
         # bodies that left free their slots
         slot_of = {b: s for b, s in slot_of.items() if b in present}
@@ -188,7 +201,8 @@ class CameraStream:
         bad_time = np.flatnonzero(~np.isfinite(self.timestamps))
         if bad_time.size:
             raise InputError("timestamp is not a finite number", where, frame=int(bad_time[0]))
-        steps = np.diff(self.timestamps)
+        with np.errstate(over="ignore", invalid="ignore"):
+            steps = np.diff(self.timestamps)
         if steps.size and (steps <= 0).any():
             k = int(np.flatnonzero(steps <= 0)[0]) + 1
             kind = "duplicate" if steps[k - 1] == 0 else "non-monotonic"
@@ -203,9 +217,10 @@ class CameraStream:
             raise InputError("tracking state outside 0, 1, 2", where, frame=t)
         seen = self.states > STATE_NOT_TRACKED
         p = self.positions
-        # one pass instead of isfinite(...).all(axis=-1): a NaN or inf in any axis survives
-        # the sum (metre-scale values never overflow it)
-        finite = np.isfinite(p[..., 0] + p[..., 1] + p[..., 2])
+        # one pass instead of isfinite(...).all(axis=-1): x * 0 is NaN exactly when x is
+        # NaN or infinite, and a NaN in any axis survives the sum
+        with np.errstate(invalid="ignore"):
+            finite = ~np.isnan(p[..., 0] * 0.0 + p[..., 1] * 0.0 + p[..., 2] * 0.0)
         if self.has_positions and (seen & ~finite).any():
             t, b, j = (int(v) for v in np.argwhere(seen & ~finite)[0])
             raise InputError(

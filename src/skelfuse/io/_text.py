@@ -7,9 +7,12 @@ import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
+
 from ..errors import InputError
 
-__all__ = ["first_unparsable", "json_top_level_keys", "load_json", "read_text"]
+__all__ = ["first_unparsable", "int64", "int64_column", "json_top_level_keys", "load_json",
+           "read_text"]
 
 
 def read_text(path: str) -> str:
@@ -25,12 +28,14 @@ def read_text(path: str) -> str:
         raise InputError("is a folder, not a recording", path) from None
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
+    bom = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
     try:
-        text = raw.decode("utf-8-sig")
+        text = raw[bom:].decode("utf-8")
     except UnicodeDecodeError as error:
-        line = raw.count(b"\n", 0, error.start) + 1
+        start = error.start + bom
+        line = raw.count(b"\n", 0, start) + 1
         raise InputError(
-            f"not UTF-8 text: byte 0x{raw[error.start]:02x} at offset {error.start}",
+            f"not UTF-8 text: byte 0x{raw[start]:02x} at offset {start}",
             path,
             line=line,
         ) from None
@@ -56,6 +61,8 @@ def load_json(path: str) -> Any:
         ) from None
     except RecursionError:
         raise InputError("not valid JSON: nested too deeply", path) from None
+    except ValueError as error:  # an integer of thousands of digits
+        raise InputError(f"not usable JSON: {error}", path) from None
 
 
 _JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
@@ -101,3 +108,16 @@ def first_unparsable(tokens: Sequence[str], convert: Callable[[str], Any]) -> in
         except (ValueError, OverflowError):
             return index
     return len(tokens) - 1
+
+
+def int64(text: str) -> int:
+    """An integer in int64 range from text; ValueError or OverflowError otherwise."""
+    value = int(text)
+    if not -(2**63) <= value < 2**63:
+        raise OverflowError(f"{value} is out of the int64 range")
+    return value
+
+
+def int64_column(values: Sequence[str]) -> np.ndarray:
+    """``(N,)`` int64 from integer texts; ValueError or OverflowError on the first bad one."""
+    return np.array([int64(v) for v in values], dtype=np.int64)

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..recording import STATE_TRACKED, CameraStream, assign_slots
 from ..skeletons import AZURE_KINECT
-from ._text import read_text
+from ._text import first_unparsable, int64, int64_column, read_text
 from .azure_json import CONFIDENCE_TO_STATE, azure_to_camera
 
 __all__ = ["read", "sniff"]
@@ -95,22 +95,28 @@ def read(path: str, name: str | None = None) -> list[CameraStream]:
     values = _parse_rows(rows, header, path)
 
     timestamps_us = values[:, 0]
-    body = values[:, 1]
-    bad = np.flatnonzero((body != np.floor(body)) | (body < 0))
+    body_texts = [row.split(";", 2)[1].strip() for row in rows]
+    try:
+        body = int64_column(body_texts)
+        bad = np.flatnonzero(body < 0)
+    except (ValueError, OverflowError):
+        bad = np.array([first_unparsable(body_texts, int64)])
     if bad.size:
         i = int(bad[0])
         raise InputError(
-            f"{header.names[1]} is {rows[i].split(';')[1].strip()!r}, expected a whole "
-            "number, 0 or more",
+            f"{header.names[1]} is {body_texts[i]!r}, expected a whole number, 0 or more",
             path,
             line=i + 2,
         )
     frame_of_row, new_frame = _frames(timestamps_us, body, path)
 
     starts = np.flatnonzero(new_frame).tolist()
-    ids = body.astype(np.int64).tolist()
+    ids = body.tolist()
     ids_per_frame = [ids[a:b] for a, b in zip(starts, [*starts[1:], len(ids)], strict=True)]
-    body_ids, slots = assign_slots(ids_per_frame)
+    try:
+        body_ids, slots = assign_slots(ids_per_frame)
+    except InputError as error:
+        raise InputError(error.message, path, line=starts[error.frame] + 2) from None
     slot_of_row = np.fromiter(chain.from_iterable(slots), dtype=np.intp, count=len(ids))
     n_frames, n_slots = body_ids.shape
 
@@ -268,7 +274,8 @@ def _frames(timestamps_us: np.ndarray, body: np.ndarray, path: str) -> tuple[np.
     Rows of one frame are consecutive and share the timestamp; a timestamp going back, or a
     timestamp and body seen twice, is an error naming the line.
     """
-    step = np.diff(timestamps_us)
+    with np.errstate(over="ignore", invalid="ignore"):
+        step = np.diff(timestamps_us)
     back = np.flatnonzero(step < 0)
     if back.size:
         i = int(back[0]) + 1

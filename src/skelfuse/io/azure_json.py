@@ -254,7 +254,10 @@ def read(path: str, name: str | None = None) -> list[CameraStream]:
             any_orientation = any_orientation or body_quat is not None
         ids_per_frame.append(ids)
 
-    body_ids, slots = assign_slots(ids_per_frame)
+    try:
+        body_ids, slots = assign_slots(ids_per_frame)
+    except InputError as error:
+        raise error.located(path) from None
     n_frames, n_slots = body_ids.shape
     positions = np.full((n_frames, n_slots, _N_JOINTS, 3), np.nan)
     orientations = np.full((n_frames, n_slots, _N_JOINTS, 4), np.nan)
@@ -300,8 +303,8 @@ def _body(
     if "body_id" not in body:
         raise InputError("a body has no body_id", path, frame=frame)
     body_id = _integer(body["body_id"], "body_id", path, frame)
-    if body_id < 0:
-        raise InputError(f"body_id is {body_id}, expected 0 or more", path, frame=frame)
+    if not 0 <= body_id < 2**63:
+        raise InputError(f"body_id is {body_id}, expected 0 to 2^63 - 1", path, frame=frame)
     who = f"body {body_id}"
     if "joint_positions" not in body:
         raise InputError(f"{who} has no joint_positions", path, frame=frame)

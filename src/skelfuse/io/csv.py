@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..recording import STATE_TRACKED, CameraStream, assign_slots
 from ..skeletons import skeleton_for_joint_names
-from ._text import first_unparsable
+from ._text import first_unparsable, int64, int64_column
 from .atomic import atomic_open
 
 __all__ = ["read", "read_csv", "sniff", "write_camera_csv", "write_fused_csv"]
@@ -139,9 +139,9 @@ def read_csv(path: str | PathLike[str], name: str | None = None) -> list[CameraS
 def _column(values: Sequence[str], dtype, what: str, lines: np.ndarray, path: str) -> np.ndarray:
     """Convert one text column in bulk; a bad entry raises an error naming its line."""
     try:
-        out = np.array(values, dtype=dtype) if dtype is np.float64 else _ints(values)
+        out = np.array(values, dtype=dtype) if dtype is np.float64 else int64_column(values)
     except (ValueError, OverflowError):
-        k = first_unparsable(values, float if dtype is np.float64 else int)
+        k = first_unparsable(values, float if dtype is np.float64 else int64)
         kind = "a number" if dtype is np.float64 else "an integer"
         raise InputError(f"{what} {values[k].strip()[:30]!r} is not {kind}", path,
                          line=int(lines[k])) from None
@@ -150,13 +150,6 @@ def _column(values: Sequence[str], dtype, what: str, lines: np.ndarray, path: st
         raise InputError(f"{what} {values[k].strip()!r} is not a finite number", path,
                          line=int(lines[k]))
     return out
-
-
-def _ints(values: Sequence[str]) -> np.ndarray:
-    out = np.array([int(v) for v in values], dtype=object)
-    if out.size and (max(out) >= 2**63 or min(out) < -(2**63)):
-        raise OverflowError
-    return out.astype(np.int64)
 
 
 def _build_stream(
@@ -190,7 +183,8 @@ def _build_stream(
             f"frame {frames[k]} of camera {name!r} has two different times", path,
             line=int(lines[k]),
         )
-    steps = np.diff(frame_time)
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.diff(frame_time)
     if (steps <= 0).any():
         f = int(np.flatnonzero(steps <= 0)[0]) + 1
         k = int(np.flatnonzero(frame_row == f)[0])
@@ -203,13 +197,16 @@ def _build_stream(
 
     # bodies of each frame, in order of first appearance
     order = np.lexsort((np.arange(frames.size), frame_row))
-    ids_per_frame: list[list[int]] = [[] for _ in range(frame_numbers.size)]
+    seen: list[dict[int, None]] = [{} for _ in range(frame_numbers.size)]
     for k in order:
-        ids = ids_per_frame[frame_row[k]]
-        body = int(bodies[k])
-        if body not in ids:
-            ids.append(body)
-    body_ids, slots = assign_slots(ids_per_frame)
+        seen[frame_row[k]].setdefault(int(bodies[k]))
+    ids_per_frame = [list(ids) for ids in seen]
+    try:
+        body_ids, slots = assign_slots(ids_per_frame)
+    except InputError as error:
+        k = int(np.flatnonzero(frame_row == error.frame)[0])
+        raise InputError(f"camera {name!r}: {error.message}", path, line=int(lines[k])) \
+            from None
     slot_lookup = [dict(zip(ids, s, strict=True)) for ids, s in zip(ids_per_frame, slots,
                                                                      strict=True)]
     body_slot = np.array([slot_lookup[f][int(b)] for f, b in zip(frame_row, bodies, strict=True)],

@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime
 import io
 import json
+import os
 import struct
 import zipfile
 import zlib
@@ -140,65 +141,81 @@ def _put(archive: zipfile.ZipFile, name: str, data: bytes, method: int) -> None:
 
 def read_native(path: str | PathLike[str]) -> Recording:
     """Read a native ``.skf`` recording, checking its manifest and every array's shape."""
-    from ..calibration import Calibration
-
     path = fspath(path)
     try:
         archive = zipfile.ZipFile(path)
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
-    except zipfile.BadZipFile:
+    except (zipfile.BadZipFile, NotImplementedError, ValueError, EOFError):
         raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)",
                          path) from None
     with archive:
-        manifest = _manifest(archive, path)
-        streams = []
-        for k, entry in enumerate(manifest["cameras"]):
-            arrays = {
-                field: _array(archive, f"cameras/{k}/{field}.npy", dtype, path)
-                for field, dtype in _CAMERA_ARRAYS.items()
-            }
-            if entry.get("orientations"):
-                arrays["orientations"] = _array(
-                    archive, f"cameras/{k}/orientations.npy", np.float64, path
-                )
-            try:
-                stream = CameraStream(
-                    name=str(entry["name"]),
-                    skeleton=str(entry["skeleton"]),
-                    source_format=str(entry.get("source_format", "unknown")),
-                    timestamps_nominal=bool(entry.get("timestamps_nominal", False)),
-                    metadata=dict(entry.get("metadata") or {}),
-                    **arrays,
-                )
-            except (KeyError, TypeError, ValueError) as error:
-                raise InputError(f"camera {k} is inconsistent: {error}", path) from None
-            streams.append(stream.validate(path))
-        truth = None
-        if manifest.get("truth"):
-            try:
-                truth = PoseSequence(
-                    timestamps=_array(archive, "truth/timestamps.npy", np.float64, path),
-                    positions=_array(archive, "truth/positions.npy", np.float64, path),
-                    person_ids=_array(archive, "truth/person_ids.npy", np.int64, path),
-                    skeleton=str(manifest["truth"]["skeleton"]),
-                )
-            except (KeyError, TypeError, ValueError) as error:
-                raise InputError(f"ground truth is inconsistent: {error}", path) from None
-        calibration = None
-        if manifest.get("calibration"):
-            calibration = Calibration.from_json(manifest["calibration"], path)
-    metadata = manifest.get("metadata") or {}
+        try:
+            return _read(archive, path)
+        except NotImplementedError as error:  # a compression method zipfile lacks
+            raise InputError(f"damaged or foreign recording: {error}", path) from None
+
+
+def _read(archive: zipfile.ZipFile, path: str) -> Recording:
+    from ..calibration import Calibration
+
+    manifest = _manifest(archive, path)
+    streams = []
+    for k, entry in enumerate(manifest["cameras"]):
+        if not isinstance(entry, dict):
+            raise InputError(f"damaged manifest: camera {k} is not an object", path)
+        arrays = {
+            field: _array(archive, f"cameras/{k}/{field}.npy", dtype, path)
+            for field, dtype in _CAMERA_ARRAYS.items()
+        }
+        if entry.get("orientations"):
+            arrays["orientations"] = _array(
+                archive, f"cameras/{k}/orientations.npy", np.float64, path
+            )
+        try:
+            stream = CameraStream(
+                name=str(entry["name"]),
+                skeleton=str(entry["skeleton"]),
+                source_format=str(entry.get("source_format", "unknown")),
+                timestamps_nominal=bool(entry.get("timestamps_nominal", False)),
+                metadata=dict(entry.get("metadata") or {}),
+                **arrays,
+            )
+        except InputError as error:
+            raise error.located(path) from None
+        except (KeyError, TypeError, ValueError) as error:
+            raise InputError(f"camera {k} is inconsistent: {error}", path) from None
+        streams.append(stream.validate(path))
+    truth = None
+    if manifest.get("truth"):
+        arrays = {field: _array(archive, f"truth/{field}.npy", dtype, path)
+                  for field, dtype in (("timestamps", np.float64), ("positions", np.float64),
+                                       ("person_ids", np.int64))}
+        try:
+            truth = PoseSequence(skeleton=str(manifest["truth"]["skeleton"]), **arrays)
+        except InputError as error:
+            raise error.located(path) from None
+        except (KeyError, TypeError, ValueError) as error:
+            raise InputError(f"ground truth is inconsistent: {error}", path) from None
+    calibration = None
+    if manifest.get("calibration"):
+        calibration = Calibration.from_json(manifest["calibration"], path)
     return Recording.from_streams(streams, calibration=calibration, truth=truth,
-                                  metadata=dict(metadata))
+                                  metadata=dict(manifest.get("metadata") or {}))
 
 
 def _manifest(archive: zipfile.ZipFile, path: str) -> dict[str, Any]:
     try:
+        info = archive.getinfo(MANIFEST)
+        if info.file_size > _MAX_MANIFEST:
+            raise InputError(f"damaged skelfuse recording: {MANIFEST} is implausibly large",
+                             path)
         manifest = json.loads(archive.read(MANIFEST).decode("utf-8"))
     except KeyError:
         raise InputError(f"not a skelfuse recording: no {MANIFEST} inside", path) from None
-    except (zipfile.BadZipFile, UnicodeDecodeError, json.JSONDecodeError, EOFError, OSError):
+    except (zipfile.BadZipFile, UnicodeDecodeError, ValueError, EOFError, OSError,
+            RecursionError):
+        # ValueError covers bad JSON and integers of thousands of digits
         raise InputError(f"damaged skelfuse recording: {MANIFEST} unreadable", path) from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
         raise InputError("not a skelfuse recording: wrong format name in the manifest", path)
@@ -210,6 +227,12 @@ def _manifest(archive: zipfile.ZipFile, path: str) -> dict[str, Any]:
         )
     if not isinstance(manifest.get("cameras"), list):
         raise InputError("damaged manifest: no camera list", path)
+    for key in ("metadata", "truth", "calibration"):
+        if manifest.get(key) is not None and not isinstance(manifest[key], dict):
+            raise InputError(f"damaged manifest: {key} is not an object", path)
+    for k, entry in enumerate(manifest["cameras"]):
+        if isinstance(entry, dict) and not isinstance(entry.get("metadata") or {}, dict):
+            raise InputError(f"damaged manifest: metadata of camera {k} is not an object", path)
     return manifest
 
 
@@ -223,6 +246,7 @@ def _array(archive: zipfile.ZipFile, member: str, dtype, path: str) -> np.ndarra
         info = archive.getinfo(member)
     except KeyError:
         raise InputError(f"damaged skelfuse recording: {member} is missing", path) from None
+    _check_declared_size(info, path)
     try:
         if info.compress_type == zipfile.ZIP_STORED:
             data = _stored_bytes(info, path)
@@ -238,7 +262,11 @@ def _array(archive: zipfile.ZipFile, member: str, dtype, path: str) -> np.ndarra
         raise InputError(f"damaged skelfuse recording: {member}: {error}", path) from None
     if file_dtype != dtype or fortran:
         raise InputError(f"{member}: expected C-ordered {np.dtype(dtype)}, got {file_dtype}", path)
-    count = int(np.prod(shape, dtype=np.int64))
+    if any(n < 0 for n in shape):
+        raise InputError(f"damaged skelfuse recording: {member} has a negative dimension", path)
+    count = 1
+    for n in shape:
+        count *= n  # Python integers: no overflow
     offset = header.tell()
     if offset + count * file_dtype.itemsize != len(data):
         raise InputError(f"damaged skelfuse recording: {member} has the wrong size", path)
@@ -246,6 +274,21 @@ def _array(archive: zipfile.ZipFile, member: str, dtype, path: str) -> np.ndarra
 
 
 _MAX_NPY_HEADER = 65536 + 16
+_MAX_MANIFEST = 64 * 2**20
+#: Deflate shrinks recordings of mostly empty slots a lot, but never by more than this.
+_MAX_DEFLATE_RATIO = 1100
+
+
+def _check_declared_size(info: zipfile.ZipInfo, path: str) -> None:
+    """Refuse a member whose declared size cannot be true, before allocating for it."""
+    on_disk = os.path.getsize(path)
+    if info.compress_size > on_disk or (
+        info.compress_type == zipfile.ZIP_STORED and info.file_size != info.compress_size
+    ) or info.file_size > _MAX_DEFLATE_RATIO * max(info.compress_size, 1024):
+        raise InputError(
+            f"damaged skelfuse recording: {info.filename} declares {info.file_size} bytes, "
+            f"which the {on_disk}-byte file cannot hold", path,
+        )
 
 
 def _stored_bytes(info: zipfile.ZipInfo, path: str) -> bytearray:

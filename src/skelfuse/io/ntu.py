@@ -32,8 +32,8 @@ log = logging.getLogger(__name__)
 N_JOINTS = 25
 FIELDS_PER_JOINT = 12
 FIELDS_PER_BODY = 10
-#: More bodies than this in one frame is taken as a corrupt count, not a crowd.
-MAX_BODIES = 64
+#: The Kinect v2 tracks at most six bodies; a larger count is a corrupt file.
+MAX_BODIES = 6
 
 # Pinhole projections fitted (least squares) to the depth and colour image coordinates of the
 # NTU RGB+D files, used to fill those columns when writing: u = c + f·x/z (+ o/z for colour,
