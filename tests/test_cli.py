@@ -125,7 +125,12 @@ def test_demo_runs_with_no_files_and_writes_its_outputs(tmp_path):
     out = tmp_path / "demo"
     result = _run("demo", "-o", str(out))
     assert result.returncode == 0, result.stderr
-    assert "read it back: exact" in result.stdout
-    assert "NOT exact" not in result.stdout
-    assert {"demo.skf", "demo.csv", "calibration.json"} <= set(os.listdir(out))
-    assert result.stdout.strip().splitlines()[-1].startswith("demo: best camera")
+    assert {"recording.skf", "calibration.json", "truth.csv"} <= set(os.listdir(out))
+    lines = result.stdout.strip().splitlines()
+    assert any(line.startswith("best camera (") for line in lines)
+    assert any(line.startswith("naive average") for line in lines)
+    last = lines[-1]
+    assert last.startswith("demo: ") and "best camera" in last and " mm" in last
+    # what the demo wrote reads back, with its ground truth
+    recording = read_file(out / "recording.skf")
+    assert recording.truth is not None and len(recording.cameras) == 3

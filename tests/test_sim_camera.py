@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skelfuse.demo import animate_skeleton
 from skelfuse.sim.camera import ar1_noise, simulate_camera
+from skelfuse.sim.procedural import animate_skeleton
 from skelfuse.sim.rigs import make_rig
 from skelfuse.sim.sensors import get_sensor
 from skelfuse.skeletons import KINECT_V2

@@ -123,8 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     evaluate = commands.add_parser(
         "eval", help="judge fused skeletons against ground truth, beside the baselines")
-    evaluate.add_argument("estimate", metavar="ESTIMATE",
-                          help="fused skeletons (CSV: frame,time,body,joint,x,y,z)")
+    evaluate.add_argument("estimate", metavar="ESTIMATE", nargs="?",
+                          help="fused skeletons (CSV: frame,time,body,joint,x,y,z); "
+                          "leave out to judge the baselines alone")
     evaluate.add_argument("--truth", required=True, metavar="RECORDING",
                           help="a recording with ground truth (skelfuse simulate's .skf)")
     evaluate.add_argument("--json", metavar="OUT", help="also write every figure as JSON")

@@ -154,7 +154,7 @@ def read_estimate(path: str | PathLike[str]) -> PoseSequence:
 
 
 def evaluate_files(
-    estimate_path: str | PathLike[str],
+    estimate_path: str | PathLike[str] | None,
     truth_path: str | PathLike[str],
     json_out: str | PathLike[str] | None = None,
 ) -> str:
@@ -163,7 +163,8 @@ def evaluate_files(
     Parameters
     ----------
     estimate_path:
-        A fused CSV or a native recording of one stream (:func:`read_estimate`).
+        A fused CSV or a native recording of one stream (:func:`read_estimate`); None to
+        judge the baselines alone.
     truth_path:
         A native recording with ground truth; with cameras it must also carry a calibration
         naming all of them, and the baselines (each camera, the best camera, the naive
@@ -187,7 +188,8 @@ def evaluate_files(
     from .io import read_file
     from .io.atomic import atomic_write_text
 
-    estimate_path, truth_path = fspath(estimate_path), fspath(truth_path)
+    truth_path = fspath(truth_path)
+    estimate_path = None if estimate_path is None else fspath(estimate_path)
     recording = read_file(truth_path)
     truth = recording.truth
     if truth is None:
@@ -197,12 +199,14 @@ def evaluate_files(
         check_pose_sequence(truth, "truth")
     except InputError as error:
         raise error.located(truth_path) from None
-    estimate = read_estimate(estimate_path)
-    try:
-        results = {os.path.basename(estimate_path): evaluate(estimate, truth)}
-    except InputError as error:
-        raise error.located(estimate_path) from None
-    label = next(iter(results))
+    results = {}
+    if estimate_path is not None:
+        estimate = read_estimate(estimate_path)
+        try:
+            results[os.path.basename(estimate_path)] = evaluate(estimate, truth)
+        except InputError as error:
+            raise error.located(estimate_path) from None
+    label = next(iter(results), "the baselines")
     try:
         for name, sequence in baselines(recording).items():
             results[name if name not in results else f"{name} (baseline)"] = evaluate(
@@ -214,11 +218,12 @@ def evaluate_files(
     title = (f"{label} against the truth in {os.path.basename(truth_path)}: "
              f"{truth.timestamps.size} frames, {persons} person{'s' if persons != 1 else ''}, "
              f"{truth.skeleton.title} skeleton")
-    if len(results) == 1:
+    if len(results) == (estimate_path is not None):
         title += " (no cameras in the recording: no baselines)"
     if json_out is not None:
         report = {
-            "estimate": {"file": estimate_path, "label": label},
+            "estimate": None if estimate_path is None
+            else {"file": estimate_path, "label": label},
             "truth": {"file": truth_path, "skeleton": truth.skeleton.name,
                       "frames": int(truth.timestamps.size), "persons": int(persons)},
             "results": {name: result.to_dict() for name, result in results.items()},

@@ -23,7 +23,7 @@ from ..recording import STATE_INFERRED, STATE_NOT_TRACKED, STATE_TRACKED, Camera
 from ..skeletons import SkeletonDefinition
 from .sensors import ErrorModel, SensorModel
 
-__all__ = ["CAPSULE_RADIUS", "ar1_noise", "occluded", "simulate_camera"]
+__all__ = ["CAPSULE_RADIUS", "ar1_noise", "occluded", "simulate_camera", "smooth_noise"]
 
 #: Radius of the capsule around a bone, by the child joint's group, metres.
 CAPSULE_RADIUS = {"torso": 0.12, "head": 0.09, "arm": 0.045, "hand": 0.035, "leg": 0.065,
@@ -47,6 +47,30 @@ def ar1_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float,
     for t in range(1, shape[0]):
         out[t] = correlation * out[t - 1] + innovations[t]
     return out
+
+
+def smooth_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float,
+                 correlation: float) -> np.ndarray:
+    """Smooth stationary noise along axis 0: white noise through the AR(1) filter twice.
+
+    A second-order process drifts like the pose-dependent errors of a skeleton tracker: slowly
+    and without frame-to-frame steps, so it adds little to jitter. Its autocorrelation at lag
+    k is ``ρ^k (1 + k (1 - ρ²) / (1 + ρ²))``; the result is scaled to per-element σ ``sigma``.
+    """
+    if sigma == 0:
+        return np.zeros(shape)
+    burn_in = int(np.ceil(6.0 / max(1e-3, 1.0 - correlation)))
+    steps = shape[0] + burn_in
+    white = rng.standard_normal((steps, *shape[1:]))
+    once = np.empty_like(white)
+    twice = np.empty_like(white)
+    once[0] = white[0]
+    twice[0] = once[0]
+    for t in range(1, steps):
+        once[t] = correlation * once[t - 1] + white[t]
+        twice[t] = correlation * twice[t - 1] + once[t]
+    variance = (1 + correlation**2) / (1 - correlation**2) ** 3
+    return twice[burn_in:] * (sigma / np.sqrt(variance))
 
 
 def _markov_runs(rng: np.random.Generator, shape: tuple[int, ...], share: float,
@@ -221,7 +245,7 @@ def simulate_camera(
     factor = factor * np.where(states == STATE_INFERRED, errors.inferred_noise_factor, 1.0)
     factor = factor * np.where(back[..., None], errors.back_noise_factor, 1.0)
     shape = (t_count, people, n_joints, 3)
-    noise = ar1_noise(rng, shape, errors.slow_noise, errors.slow_correlation)
+    noise = smooth_noise(rng, shape, errors.slow_noise, errors.slow_correlation)
     noise += ar1_noise(rng, shape, errors.fast_noise, errors.fast_correlation)
     noise *= factor[..., None]
     inferred_drift = ar1_noise(rng, shape, errors.inferred_offset, 0.97)

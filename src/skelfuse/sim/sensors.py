@@ -28,15 +28,16 @@ def _groups(**scales: float) -> MappingProxyType:
 class ErrorModel:
     """Error magnitudes of a simulated skeleton tracker. Lengths in metres, per axis (1σ).
 
-    Noise of a tracked joint is the sum of a *slow* and a *fast* first-order autoregressive
-    process per camera, joint and axis, scaled by ``(depth / reference_depth) **
-    depth_exponent`` and by the joint group's factor. Static errors are drawn once per camera.
+    Noise of a tracked joint is the sum of a *slow* smooth second-order process and a *fast*
+    first-order autoregressive process per camera, joint and axis, scaled by
+    ``(depth / reference_depth) ** depth_exponent`` and by the joint group's factor. Static
+    errors are drawn once per camera.
     """
 
     #: Per-axis σ of the slowly varying error (pose-dependent drift of the fitted skeleton).
-    slow_noise: float = 0.0095
-    #: Frame-to-frame correlation of the slow error at 30 Hz (0.94: time constant ≈ 0.5 s).
-    slow_correlation: float = 0.94
+    slow_noise: float = 0.011
+    #: Per-stage correlation of the slow error at 30 Hz (0.92: correlation 0.8 at 1/3 s).
+    slow_correlation: float = 0.92
     #: Per-axis σ of the fast error (depth noise that survives the tracker's smoothing).
     fast_noise: float = 0.004
     #: Frame-to-frame correlation of the fast error at 30 Hz.
@@ -48,12 +49,12 @@ class ErrorModel:
     depth_exponent: float = 1.5
     #: Noise factor per joint group (hands and feet err most, the torso least).
     group_scale: MappingProxyType = field(default_factory=lambda: _groups(
-        torso=0.7, head=0.85, arm=1.0, hand=1.8, leg=1.0, foot=1.9))
+        torso=0.62, head=0.85, arm=1.0, hand=2.3, leg=1.0, foot=2.2))
     #: Per-axis σ of each joint's static offset, drawn once per camera.
-    joint_bias: float = 0.007
+    joint_bias: float = 0.005
     #: Joints are reported this far nearer the camera along the viewing ray (the tracker
     #: fits the body's visible surface, not the joint centre).
-    view_ray_bias: float = 0.012
+    view_ray_bias: float = 0.009
     #: σ of the camera's skeleton scale about the pelvis (bone lengths 1 ± this).
     bone_scale: float = 0.02
     #: Inferred joints: noise multiplied by this factor ...
@@ -67,7 +68,7 @@ class ErrorModel:
     #: A joint is occluded when the ray from the camera passes within the capsule radius
     #: plus this margin of a body part in front of it, metres: negative means a joint must
     #: be well hidden before the tracker gives up on it.
-    occlusion_margin: float = -0.02
+    occlusion_margin: float = -0.04
     #: Per joint and frame, the chance that a tracked joint's report is an outlier spike ...
     outlier_rate: float = 0.003
     #: ... of this magnitude (metres, random direction) ...
@@ -76,7 +77,7 @@ class ErrorModel:
     outlier_frames: float = 4.0
     #: Hands, hand tips, thumbs and feet flicker to "inferred" this share of the time even
     #: when visible (the trackers are unsure of extremities).
-    extremity_inferred_share: float = 0.06
+    extremity_inferred_share: float = 0.05
     #: Chance per frame that the camera drops a frame entirely.
     drop_rate: float = 0.002
     #: Each camera's clock is offset from the world clock by a uniform draw in ± this, s.
@@ -145,7 +146,7 @@ _AZURE_ERRORS = ErrorModel()
 _KINECT2_ERRORS = replace(
     _AZURE_ERRORS, fast_noise=0.0008, slow_noise=0.011, joint_bias=0.009,
     reference_depth=2.5, outlier_rate=0.004, drop_rate=0.003, timestamp_jitter=0.002,
-    extremity_inferred_share=0.08,
+    extremity_inferred_share=0.1, occlusion_margin=-0.01,
 )
 # Kinect v1 skeletons err about 1.5 times as much as Kinect v2 ones (Wang et al. 2015).
 _KINECT1_ERRORS = replace(_KINECT2_ERRORS.scaled(1.5), fast_noise=0.003,

@@ -1,0 +1,1 @@
+"""Data shipped with skelfuse: a motion capture sample (see README.md)."""
