@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -125,12 +126,17 @@ def test_demo_runs_with_no_files_and_writes_its_outputs(tmp_path):
     out = tmp_path / "demo"
     result = _run("demo", "-o", str(out))
     assert result.returncode == 0, result.stderr
-    assert {"recording.skf", "calibration.json", "truth.csv"} <= set(os.listdir(out))
+    assert {"recording.skf", "calibration.json", "fused.csv", "error_per_joint.png",
+            "trajectory_HandRight.png"} <= set(os.listdir(out))
     lines = result.stdout.strip().splitlines()
-    assert any(line.startswith("best camera (") for line in lines)
-    assert any(line.startswith("naive average") for line in lines)
-    last = lines[-1]
-    assert last.startswith("demo: ") and "best camera" in last and " mm" in last
+    for row in ("best camera (", "naive average", "confidence-weighted average",
+                "winner-takes-all", "Holt", "One Euro", "thesis: sequential",
+                "thesis: extended-best-camera", "skelfuse ("):
+        assert any(line.startswith(row) for line in lines), row
+    # the INTERFACES.md contract for the last line, and fusion beating the best camera
+    match = re.fullmatch(r"demo: fused MPJPE ([0-9.]+) mm, best camera ([0-9.]+) mm", lines[-1])
+    assert match, lines[-1]
+    assert float(match.group(1)) < float(match.group(2))
     # what the demo wrote reads back, with its ground truth
     recording = read_file(out / "recording.skf")
     assert recording.truth is not None and len(recording.cameras) == 3

@@ -9,7 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from skelfuse.baselines import NAIVE_AVERAGE, baselines, naive_average, nearest_bodies
+from skelfuse.baselines import (
+    NAIVE_AVERAGE,
+    WEIGHTED_AVERAGE,
+    WINNER_TAKES_ALL,
+    baselines,
+    naive_average,
+    nearest_bodies,
+)
 from skelfuse.calibration import Calibration, CameraCalibration
 from skelfuse.errors import InputError
 from skelfuse.io import read_file, write
@@ -321,7 +328,8 @@ def rig_recording(seed: int = 0, skeleton_b=KINECT_V2) -> Recording:
 def test_each_camera_alone_scores_its_noise_level():
     recording = rig_recording()
     out = baselines(recording)
-    assert list(out) == ["A", "B", "best camera (A)", NAIVE_AVERAGE]
+    assert list(out) == ["A", "B", "best camera (A)", NAIVE_AVERAGE, WEIGHTED_AVERAGE,
+                         WINNER_TAKES_ALL]
     truth = recording.truth
     for name in ("A", "B"):
         result = evaluate(out[name], truth)
@@ -421,7 +429,8 @@ def test_evaluate_files_shows_the_estimate_beside_the_baselines(files):
     lines = text.splitlines()
     assert lines[0].startswith("fused.csv against the truth in rec.skf: 300 frames, 2 persons")
     labels = [line.split("  ")[0].strip() for line in lines[3:]]
-    assert labels == ["fused.csv", "A", "B", "best camera (A)", NAIVE_AVERAGE]
+    assert labels == ["fused.csv", "A", "B", "best camera (A)", NAIVE_AVERAGE,
+                      WEIGHTED_AVERAGE, WINNER_TAKES_ALL]
     report = json.loads(out.read_text())
     fused = report["results"]["fused.csv"]
     assert fused["mpjpe_mm"] == pytest.approx(CHI3_MEAN * 5.0, rel=0.05)

@@ -9,7 +9,11 @@ truth, on the truth's skeleton and persons:
 - **best camera**: the single camera of least MPJPE against the truth (the thesis compares
   every filter with it, chapter 4.1.1);
 - **naive average**: per tick and joint, the mean of the world positions of the cameras that
-  track it (state 2), or of those that infer it (state 1) where none tracks it.
+  track it (state 2), or of those that infer it (state 1) where none tracks it;
+- **confidence-weighted average**: the mean of every report weighted 1 when tracked and 0.25
+  when inferred (what averaging scripts in game-engine assets do);
+- **winner-takes-all**: per joint, the report of the camera that tracks it and tracks most of
+  the body (inferred only where no camera tracks it).
 
 Which body of a camera is which person is decided by an *oracle*: the body whose root joint
 (pelvis) is nearest the person's true root. Fusion has to solve that association itself; the
@@ -27,10 +31,25 @@ from .recording import STATE_INFERRED, STATE_TRACKED, CameraStream, PoseSequence
 from .skeletons import SkeletonDefinition, joint_mapping, map_joints
 from .sync import match_frames, median_period, take_frames
 
-__all__ = ["NAIVE_AVERAGE", "baselines", "camera_in_world", "naive_average", "nearest_bodies"]
+__all__ = [
+    "NAIVE_AVERAGE",
+    "WEIGHTED_AVERAGE",
+    "WINNER_TAKES_ALL",
+    "baselines",
+    "camera_in_world",
+    "confidence_weighted_average",
+    "naive_average",
+    "nearest_bodies",
+    "winner_takes_all",
+]
 
-#: Key of the naive average in :func:`baselines`' result.
+#: Keys of the combined baselines in :func:`baselines`' result.
 NAIVE_AVERAGE = "naive average"
+WEIGHTED_AVERAGE = "confidence-weighted average"
+WINNER_TAKES_ALL = "winner-takes-all"
+
+#: Weights of the confidence-weighted average: tracked 1, inferred 0.25.
+CONFIDENCE_WEIGHTS = {STATE_TRACKED: 1.0, STATE_INFERRED: 0.25}
 
 #: A camera body further than this from a person's true root (m) is not that person.
 ORACLE_MAX_DISTANCE_M = 1.0
@@ -131,6 +150,36 @@ def naive_average(positions: np.ndarray, states: np.ndarray) -> np.ndarray:
     return out
 
 
+def confidence_weighted_average(positions: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """Mean over cameras weighted 1 for tracked and 0.25 for inferred reports.
+
+    Shapes as :func:`naive_average`: ``(C, ..., J, 3)`` and ``(C, ..., J)`` in, ``(..., J, 3)``
+    out, NaN where no camera reports the joint.
+    """
+    finite = np.isfinite(positions).all(axis=-1)
+    weights = np.zeros(states.shape)
+    for state, weight in CONFIDENCE_WEIGHTS.items():
+        weights[(states == state) & finite] = weight
+    total = weights.sum(axis=0)
+    summed = np.where(weights[..., None] > 0, positions * weights[..., None], 0.0).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total[..., None] > 0, summed / total[..., None], np.nan)
+
+
+def winner_takes_all(positions: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """Per joint, the report of the best camera: tracked beats inferred, then the camera
+    tracking the larger share of that body. Shapes as :func:`naive_average`."""
+    finite = np.isfinite(positions).all(axis=-1)
+    valid = finite & (states > 0)
+    share = (states == STATE_TRACKED).mean(axis=-1, keepdims=True)  # (C, ..., 1)
+    rank = np.where(valid, states.astype(np.float64) + share, -1.0)
+    winner = np.argmax(rank, axis=0)
+    chosen = np.take_along_axis(positions, winner[None, ..., None], axis=0)[0]
+    any_valid = valid.any(axis=0)
+    chosen[~any_valid] = np.nan
+    return chosen
+
+
 def baselines(
     recording: Recording,
     ticks: np.ndarray | None = None,
@@ -156,7 +205,8 @@ def baselines(
     dict of PoseSequence
         On the ticks, with the truth's person ids and skeleton, world frame, metres. Keys:
         each camera's name (recording order), ``"best camera (NAME)"`` (when any camera
-        estimates anything) and ``"naive average"``; empty for a recording without cameras.
+        estimates anything), ``"naive average"``, ``"confidence-weighted average"`` and
+        ``"winner-takes-all"``; empty for a recording without cameras.
 
     Raises
     ------
@@ -209,4 +259,7 @@ def baselines(
     stacked_positions = np.stack([p for p, _ in per_camera.values()])
     stacked_states = np.stack([s for _, s in per_camera.values()])
     out[NAIVE_AVERAGE] = sequence(naive_average(stacked_positions, stacked_states))
+    out[WEIGHTED_AVERAGE] = sequence(confidence_weighted_average(stacked_positions,
+                                                                 stacked_states))
+    out[WINNER_TAKES_ALL] = sequence(winner_takes_all(stacked_positions, stacked_states))
     return out

@@ -66,6 +66,76 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _fusion_config(args: argparse.Namespace):
+    from .fusion.config import load_config
+
+    config = load_config(args.config)
+    if args.filter == "particle":
+        from .errors import InputError
+
+        raise InputError("--filter particle is not built yet (issue 6); use kalman or none")
+    motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion, args.motion)
+    changes = {
+        "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
+                                     ("smooth", args.smooth or None)) if v is not None},
+        "rule": {"rule": args.rule} if args.rule else {},
+        "constraints": {"enabled": False} if args.no_constraints else {},
+        "outliers": {"enabled": False} if args.no_outliers else {},
+        "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
+    }
+    if args.process_noise is not None:
+        changes["filter"]["process_noise"] = args.process_noise
+    if args.max_people is not None:
+        changes["association"] = {"max_people": args.max_people}
+    return config.with_changes(**changes)
+
+
+def _progress_printer():
+    if not sys.stderr.isatty():
+        return None
+
+    def show(done: int, total: int) -> None:
+        width = 30
+        filled = int(width * done / max(total, 1))
+        end = "\n" if done >= total else ""
+        print(f"\rfusing [{'#' * filled}{'.' * (width - filled)}] {done}/{total} frames",
+              end=end, file=sys.stderr, flush=True)
+
+    return show
+
+
+def _cmd_fuse(args: argparse.Namespace) -> int:
+    from .fusion.files import fuse_files
+
+    config = _fusion_config(args)
+    result = fuse_files(args.inputs, args.output, calibration=args.calibration, config=config,
+                        progress=_progress_printer())
+    if result.calibrated_here:
+        residuals = ", ".join(
+            f"{name} {cam.extra['residual_median_mm']:.0f} mm"
+            + (" (mirrored)" if cam.extra.get("mirrored") else "")
+            for name, cam in result.calibration.cameras.items()
+            if "residual_median_mm" in cam.extra)
+        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons "
+              f"(robust Kabsch to {result.calibration.extra['reference']}; median residual "
+              f"{residuals})", file=sys.stderr)
+    estimate = result.estimate
+    frames = estimate.timestamps.size
+    rate = frames / result.seconds if result.seconds > 0 else float("inf")
+    print(f"fused {len(result.cameras)} cameras into {estimate.person_ids.size} person(s), "
+          f"{frames} frames ({config.rule.rule}, {config.filter.kind}"
+          f"{', smoothed' if config.filter.smooth else ''}; {rate:,.0f} frames/s): "
+          f"wrote {args.output}")
+    return EXIT_OK
+
+
+def _cmd_config(args: argparse.Namespace) -> int:
+    from .fusion.config import defaults_toml, load_config
+
+    print(defaults_toml(None if args.defaults else load_config(args.file)))
+    return EXIT_OK
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -130,6 +200,40 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a recording with ground truth (skelfuse simulate's .skf)")
     evaluate.add_argument("--json", metavar="OUT", help="also write every figure as JSON")
     evaluate.set_defaults(run=_cmd_eval)
+
+    fuse = commands.add_parser(
+        "fuse", help="fuse several cameras into one skeleton per person",
+        description="Fuse the skeletons of several cameras. Writes the fused-skeleton CSV "
+        "(frame,time,body,joint,x,y,z; world frame, metres). Without --calibration, a "
+        "recording's own calibration is used, or one is computed from the skeletons.",
+    )
+    fuse.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
+    fuse.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    fuse.add_argument("--calibration", metavar="CALIB.json")
+    fuse.add_argument("--config", metavar="FILE.toml", help="fusion parameters "
+                      "(see skelfuse config --defaults); flags override it")
+    fuse.add_argument("--filter", choices=["kalman", "particle", "none"])
+    fuse.add_argument("--motion", choices=["constant-velocity", "zero-velocity", "cv", "zv"])
+    fuse.add_argument("--rule", choices=["covariance", "sequential", "average",
+                                         "weighted-average", "best-camera",
+                                         "extended-best-camera"])
+    fuse.add_argument("--process-noise", type=float, metavar="SCALE",
+                      help="multiply every joint group's process noise (more: less lag)")
+    fuse.add_argument("--no-constraints", action="store_true", help="no bone-length constraints")
+    fuse.add_argument("--no-outliers", action="store_true", help="no innovation gating")
+    fuse.add_argument("--mirror", action="append", metavar="CAM", default=[],
+                      help="swap left and right of camera CAM first (repeatable)")
+    fuse.add_argument("--smooth", action="store_true",
+                      help="offline Rauch-Tung-Striebel smoothing (best accuracy, not live)")
+    fuse.add_argument("--max-people", type=int, metavar="N")
+    fuse.add_argument("--particles", type=int, metavar="N", help="particle filter (issue 6)")
+    fuse.set_defaults(run=_cmd_fuse)
+
+    config = commands.add_parser("config", help="print fusion parameters as TOML")
+    config.add_argument("--defaults", action="store_true", help="the built-in defaults")
+    config.add_argument("file", nargs="?", metavar="FILE.toml",
+                        help="print this file's effective parameters")
+    config.set_defaults(run=_cmd_config)
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",

@@ -1,9 +1,12 @@
 """``skelfuse demo``: the whole pipeline on built-in data, no files needed.
 
-Simulates the shipped CMU motion clip on a three-camera Kinect v2 rig, writes the recording,
-its true calibration and the ground truth, and evaluates what exists so far against the
-truth: each camera alone, the best camera and the naive average of tracked joints. Fusion
-(issue 4) will join this table as its first row.
+Simulates the shipped CMU motion clip on a three-camera Kinect v2 rig, fuses it with the
+default settings and, for comparison, with everything a user would otherwise reach for: each
+camera alone, the best camera, the naive and the confidence-weighted average, winner-takes-all
+per joint, Holt smoothing (the Kinect SDK's filter) and One Euro on the weighted average, and
+each of the thesis's update rules with a constant-velocity Kalman filter. Prints one table,
+writes the fused CSV and a small report (error per joint, a hand's trajectory) into the output
+folder, and ends with ``demo: fused MPJPE X mm, best camera Y mm``.
 """
 
 from __future__ import annotations
@@ -11,16 +14,22 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 
-__all__ = ["run_demo"]
+__all__ = ["DEMO_CLIP", "DEMO_RIG", "run_demo"]
 
 DEMO_CLIP = "cmu_131_01"
 DEMO_RIG = "front-3"
+THESIS_RULES = ("sequential", "average", "weighted-average", "best-camera",
+                "extended-best-camera")
 
 
 def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     """Run the demo into folder ``output``, yielding the lines it reports."""
-    from .baselines import baselines
+    from .baselines import WEIGHTED_AVERAGE, baselines
     from .calibration import write_calibration
+    from .figures import write_report
+    from .fusion.config import FusionConfig
+    from .fusion.pipeline import fuse_recording
+    from .fusion.smoothers import smooth_pose_sequence
     from .io.csv import write_fused_csv
     from .io.native import write_native
     from .metrics import evaluate
@@ -31,18 +40,36 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     recording = simulate(DEMO_CLIP, DEMO_RIG, "kinect2", seed).recording
     truth = recording.truth
     yield (f"demo: simulated the shipped clip {DEMO_CLIP} ({truth.timestamps.size} frames at "
-           f"30 Hz) on the {DEMO_RIG} rig of {len(recording.cameras)} Kinect v2 cameras")
+           f"30 Hz, a person starting, walking, turning and stopping) on the {DEMO_RIG} rig "
+           f"of {len(recording.cameras)} Kinect v2 cameras")
     write_native(recording, os.path.join(output, "recording.skf"), created=None)
     write_calibration(recording.calibration, os.path.join(output, "calibration.json"))
-    write_fused_csv(os.path.join(output, "truth.csv"), truth.timestamps, truth.positions,
-                    truth.person_ids, truth.skeleton.joint_names)
+
+    default = FusionConfig()
+    fused = fuse_recording(recording, config=default)
+    estimates = {f"skelfuse ({default.rule.rule}, Kalman CV)": fused}
     candidates = baselines(recording)
-    rows = {name: evaluate(sequence, truth) for name, sequence in candidates.items()}
-    average = candidates["naive average"]
-    write_fused_csv(os.path.join(output, "naive-average.csv"), average.timestamps,
-                    average.positions, average.person_ids, average.skeleton.joint_names)
-    yield f"demo: wrote recording.skf, calibration.json, truth.csv, naive-average.csv in {output}"
-    yield format_table(rows)
+    estimates.update(candidates)
+    weighted = candidates[WEIGHTED_AVERAGE]
+    estimates["Holt (Kinect SDK default) on the weighted average"] = smooth_pose_sequence(
+        weighted, "holt", preset="default")
+    estimates["One Euro on the weighted average"] = smooth_pose_sequence(weighted, "one-euro")
+    for rule in THESIS_RULES:
+        config = default.with_changes(rule={"rule": rule})
+        estimates[f"thesis: {rule}, Kalman CV"] = fuse_recording(recording, config=config)
+    rows = {name: evaluate(sequence, truth) for name, sequence in estimates.items()}
+
+    fused_csv = os.path.join(output, "fused.csv")
+    write_fused_csv(fused_csv, fused.timestamps, fused.positions, fused.person_ids,
+                    fused.skeleton.joint_names)
     best = next(name for name in rows if name.startswith("best camera"))
-    yield (f"demo: fusion is not built yet (issue 4): naive average MPJPE "
-           f"{rows['naive average'].mpjpe_mm:.1f} mm, best camera {rows[best].mpjpe_mm:.1f} mm")
+    figure_rows = {name: rows[name] for name in (next(iter(rows)), best, "naive average",
+                                                 "thesis: extended-best-camera, Kalman CV")}
+    figures = write_report(output, truth,
+                           {name: estimates[name] for name in figure_rows}, figure_rows)
+    yield format_table(rows)
+    written = ["recording.skf", "calibration.json", "fused.csv",
+               *(os.path.basename(f) for f in figures)]
+    yield f"demo: wrote {', '.join(written)} in {output}"
+    yield (f"demo: fused MPJPE {rows[next(iter(rows))].mpjpe_mm:.1f} mm, "
+           f"best camera {rows[best].mpjpe_mm:.1f} mm")

@@ -114,7 +114,8 @@ def simulate(
     centre = (np.nanmin(path, axis=0) + np.nanmax(path, axis=0)) / 2
     centre[1] = 0.0
     reach = float(np.nanmax(np.linalg.norm((path - centre)[:, [0, 2]], axis=1)))
-    cameras = make_rig(rig, centre=centre, distance=max(2.8, reach + 1.6))
+    # a long walk passes through the capture volume rather than stretching the rig
+    cameras = make_rig(rig, centre=centre, distance=float(np.clip(reach + 1.2, 2.8, 3.5)))
 
     streams, full, calibration = [], {}, {}
     for k, (name, world_from_camera) in enumerate(cameras.items()):

@@ -1,0 +1,408 @@
+"""Fusion parameters: one frozen dataclass per pipeline stage, loaded from TOML.
+
+Every field says what it does and its unit. ``skelfuse config --defaults`` prints them as a
+commented TOML file; ``skelfuse fuse --config FILE`` loads one (unknown tables or keys are an
+error naming them), and command-line flags override it. Numeric code receives explicit values
+taken from these objects, never the TOML dictionary.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from os import PathLike, fspath
+from types import MappingProxyType
+from typing import Any
+
+from ..errors import InputError
+from ..skeletons import JOINT_GROUPS
+
+__all__ = [
+    "FILTERS",
+    "MOTION_MODELS",
+    "RULES",
+    "AssociationConfig",
+    "ConstraintConfig",
+    "FilterConfig",
+    "FusionConfig",
+    "LabelConfig",
+    "ObservationConfig",
+    "OutlierConfig",
+    "RuleConfig",
+    "defaults_toml",
+    "load_config",
+]
+
+#: Update rules: the thesis's five (§3.2.5, chapter 4) and information-weighted fusion.
+RULES = ("covariance", "sequential", "average", "weighted-average", "best-camera",
+         "extended-best-camera")
+FILTERS = ("kalman", "none")
+MOTION_MODELS = ("constant-velocity", "zero-velocity")
+
+
+def _groups(**values: float) -> MappingProxyType:
+    missing = set(JOINT_GROUPS) - set(values)
+    if missing:
+        raise ValueError(f"missing joint groups {sorted(missing)}")
+    return MappingProxyType(dict(values))
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """The state estimator run per joint."""
+
+    #: ``kalman`` or ``none`` (the fused observations themselves, unfiltered).
+    kind: str = "kalman"
+    #: ``constant-velocity`` (state: position and velocity) or ``zero-velocity`` (position
+    #: only, a random walk: the thesis's particle-filter model, §2.4.1).
+    motion: str = "constant-velocity"
+    #: Multiplies every group's process noise below: larger follows fast motion more closely
+    #: (less lag), smaller smooths more.
+    process_noise: float = 1.0
+    #: Process noise per joint group: spectral density of the random acceleration (constant
+    #: velocity, m²/s³) or of the random velocity (zero velocity, m²/s). Hands and feet move
+    #: fastest.
+    group_process_noise: MappingProxyType = field(default_factory=lambda: _groups(
+        torso=2.0, head=4.0, arm=12.0, hand=30.0, leg=12.0, foot=30.0))
+    #: A joint seen by no camera is predicted for at most this long, seconds, then reported as
+    #: not estimated.
+    max_prediction: float = 0.5
+    #: ... or until its predicted position is this uncertain (σ per axis, metres), whichever
+    #: comes first: a hand guessed for half a second is a guess, not an estimate.
+    max_uncertainty: float = 0.12
+    #: Offline only: run the Rauch–Tung–Striebel smoother backwards over the filtered states.
+    smooth: bool = False
+
+    def __post_init__(self) -> None:
+        _choice("filter.kind", self.kind, FILTERS)
+        _choice("filter.motion", self.motion, MOTION_MODELS)
+        _positive("filter.process_noise", self.process_noise)
+        _positive("filter.max_prediction", self.max_prediction)
+        _positive("filter.max_uncertainty", self.max_uncertainty)
+        _group_values("filter.group_process_noise", self.group_process_noise)
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """The noise model: how far each camera's report of each joint is trusted.
+
+    Standard deviation of a joint report, per axis across the viewing ray::
+
+        σ = tracked_sigma · group · (depth / reference_depth) ** depth_exponent
+              · (inferred_factor if inferred) · (1 + score_gain · (1 - score))
+              · (1 + angle_gain · (1 - cos θ) / 2)
+
+    where ``score`` is the share of that body's joints the camera tracks and θ the angle
+    between the way the person faces and the direction to the camera. Along the viewing ray
+    σ is ``ray_factor`` times larger (depth is what a depth camera measures worst).
+    """
+
+    #: σ of a tracked torso-scale joint at the reference depth, metres.
+    tracked_sigma: float = 0.025
+    #: Depth at which ``tracked_sigma`` holds, metres.
+    reference_depth: float = 2.5
+    #: Noise grows with depth to this power.
+    depth_exponent: float = 1.0
+    #: σ along the viewing ray over σ across it.
+    ray_factor: float = 1.3
+    #: An inferred joint's σ is this many times a tracked one's.
+    inferred_factor: float = 4.0
+    #: σ grows by this much for a camera tracking none of the body's joints (score 0).
+    score_gain: float = 1.0
+    #: σ grows by this much for a camera behind the person (θ = 180°), half of it side-on.
+    angle_gain: float = 1.5
+    #: σ factor per joint group.
+    group_scale: MappingProxyType = field(default_factory=lambda: _groups(
+        torso=0.8, head=0.9, arm=1.0, hand=1.6, leg=1.0, foot=1.6))
+
+    def __post_init__(self) -> None:
+        for name in ("tracked_sigma", "reference_depth", "ray_factor", "inferred_factor"):
+            _positive(f"observation.{name}", getattr(self, name))
+        for name in ("depth_exponent", "score_gain", "angle_gain"):
+            _non_negative(f"observation.{name}", getattr(self, name))
+        _group_values("observation.group_scale", self.group_scale)
+
+
+@dataclass(frozen=True)
+class RuleConfig:
+    """How the reports of several cameras are combined (thesis §3.2.5)."""
+
+    #: One of :data:`RULES`. ``covariance`` weighs every report by its inverse noise
+    #: covariance (the noise model above); ``sequential`` updates the filter once per camera;
+    #: ``average`` and ``weighted-average`` update once with the (weighted) mean;
+    #: ``best-camera`` uses the camera tracking most joints; ``extended-best-camera`` the best
+    #: camera per body side. Inferred reports are used only where no camera tracks the
+    #: joint, and then only the best camera's.
+    rule: str = "covariance"
+    #: ``weighted-average``: weight of the best camera's report (the thesis used 0.8) ...
+    best_weight: float = 0.8
+    #: ... and of every other camera's (0.2).
+    other_weight: float = 0.2
+
+    def __post_init__(self) -> None:
+        _choice("rule.rule", self.rule, RULES)
+        _positive("rule.best_weight", self.best_weight)
+        _non_negative("rule.other_weight", self.other_weight)
+
+
+@dataclass(frozen=True)
+class OutlierConfig:
+    """Innovation gating (thesis §3.2.5, "Discarding outliers")."""
+
+    #: Reject a report whose squared Mahalanobis distance from the prediction exceeds the
+    #: gate (chi-square, 3 degrees of freedom: 16.3 keeps 99.9 % of good reports).
+    enabled: bool = True
+    gate: float = 16.3
+    #: Gate multiplier per joint group (extremities are allowed larger surprises).
+    group_gate: MappingProxyType = field(default_factory=lambda: _groups(
+        torso=1.0, head=1.0, arm=1.5, hand=2.0, leg=1.5, foot=2.0))
+    #: After this many frames in a row with every report rejected, accept them anyway and
+    #: restart the joint there, so a joint that was lost re-acquires.
+    force_after: int = 4
+
+    def __post_init__(self) -> None:
+        _positive("outliers.gate", self.gate)
+        _group_values("outliers.group_gate", self.group_gate)
+        if self.force_after < 1:
+            raise InputError(f"outliers.force_after must be at least 1, got {self.force_after}")
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """Left/right consistency across cameras (thesis §2.8.3)."""
+
+    #: Relabel automatically: for every left/right pair of every camera, keep or swap the
+    #: labels, whichever lies closer to the current estimate (method 2 of §2.8.3).
+    auto: bool = True
+    #: A swap must win by this much (metres, summed over the pair) ...
+    margin: float = 0.03
+    #: ... for this many frames in a row before a camera's labels flip (hysteresis).
+    frames: int = 2
+    #: The toes point where a person faces whatever the labels say: an estimate whose
+    #: labels face against its toes in this many more frames than with them is mirrored
+    #: as a whole.
+    flip_after: int = 15
+    #: Cameras whose left and right are swapped before anything else (the thesis's manual
+    #: mirror flag, e.g. a camera that always sees the user's back).
+    mirror: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        _non_negative("labels.margin", self.margin)
+        if self.frames < 1 or self.flip_after < 1:
+            raise InputError("labels.frames and labels.flip_after must be at least 1")
+        object.__setattr__(self, "mirror", tuple(self.mirror))
+
+
+@dataclass(frozen=True)
+class ConstraintConfig:
+    """Bone-length constraints on the fused skeleton (thesis §3.2.8, made robust)."""
+
+    #: Learn each person's bone lengths and correct estimates that stray from them.
+    enabled: bool = True
+    #: Allowed deviation from the learned length before a bone is corrected (the thesis's 5 %).
+    tolerance: float = 0.05
+    #: Frames with both ends of a bone tracked before its length is trusted; the length is the
+    #: median over such frames, re-estimated as evidence grows.
+    min_samples: int = 10
+    #: Re-estimate the learned lengths with every new sample while they are few (under ten
+    #: times ``min_samples``), then every this many frames.
+    update_every: int = 15
+    #: Within the tolerance, pull each bone this fraction of the way to its learned length
+    #: every frame (0: only clip to the tolerance, as the thesis did; 1: rigid bones).
+    stiffness: float = 0.5
+    #: Old evidence of a bone's length fades with this time constant, seconds (0: never), so
+    #: a tracker that settles into a person's proportions is followed.
+    forget: float = 0.0
+    #: Passes over the skeleton per frame: correcting one bone nudges its neighbours, so a
+    #: few passes let the corrections settle.
+    sweeps: int = 3
+
+    def __post_init__(self) -> None:
+        _positive("constraints.tolerance", self.tolerance)
+        if not 0.0 <= self.stiffness <= 1.0:
+            raise InputError(f"constraints.stiffness must be in 0..1, got {self.stiffness}")
+        if self.min_samples < 1 or self.update_every < 1:
+            raise InputError("constraints.min_samples and update_every must be at least 1")
+
+
+@dataclass(frozen=True)
+class AssociationConfig:
+    """Which body in each camera is which person."""
+
+    #: At most this many people are followed at once.
+    max_people: int = 6
+    #: A camera's body joins a person whose predicted pelvis is within this distance, metres;
+    #: farther away it starts a new person.
+    gate: float = 0.7
+    #: A person no camera has seen for this long, seconds, is dropped.
+    timeout: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.max_people < 1:
+            raise InputError(f"association.max_people must be at least 1, got {self.max_people}")
+        _positive("association.gate", self.gate)
+        _positive("association.timeout", self.timeout)
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """All fusion parameters, one table per stage."""
+
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    rule: RuleConfig = field(default_factory=RuleConfig)
+    outliers: OutlierConfig = field(default_factory=OutlierConfig)
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    #: Output rate in Hz for timestamped inputs; 0 takes the fastest camera's rate.
+    rate: float = 0.0
+
+    def with_changes(self, **tables: dict[str, Any]) -> FusionConfig:
+        """A copy with some fields replaced: ``with_changes(rule={"rule": "average"})``."""
+        updates = {}
+        for name, values in tables.items():
+            if values:
+                updates[name] = replace(getattr(self, name), **values)
+        return replace(self, **updates)
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise InputError(f"{name} is {value!r}; expected one of {', '.join(choices)}")
+
+
+def _positive(name: str, value: float) -> None:
+    if not isinstance(value, int | float) or not value > 0:
+        raise InputError(f"{name} must be a positive number, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not isinstance(value, int | float) or not value >= 0:
+        raise InputError(f"{name} must be zero or more, got {value!r}")
+
+
+def _group_values(name: str, values: Any) -> None:
+    if set(values) != set(JOINT_GROUPS):
+        raise InputError(f"{name} must give every joint group {', '.join(JOINT_GROUPS)}")
+    for group, value in values.items():
+        _positive(f"{name}.{group}", value)
+
+
+_TABLES = {
+    "filter": FilterConfig,
+    "observation": ObservationConfig,
+    "rule": RuleConfig,
+    "outliers": OutlierConfig,
+    "labels": LabelConfig,
+    "constraints": ConstraintConfig,
+    "association": AssociationConfig,
+}
+
+
+def load_config(path: str | PathLike[str] | None = None) -> FusionConfig:
+    """The defaults, or the defaults changed by a TOML file (unknown keys are an error)."""
+    if path is None:
+        return FusionConfig()
+    path = fspath(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except OSError as error:
+        raise InputError(f"cannot read: {error.strerror}", path) from None
+    except tomllib.TOMLDecodeError as error:
+        raise InputError(f"not valid TOML: {error}", path) from None
+    try:
+        return _from_dict(data)
+    except InputError as error:
+        raise error.located(path) from None
+    except (TypeError, ValueError) as error:
+        raise InputError(str(error), path) from None
+
+
+def _from_dict(data: dict[str, Any]) -> FusionConfig:
+    tables: dict[str, Any] = {}
+    top = {}
+    for key, value in data.items():
+        if key in _TABLES:
+            if not isinstance(value, dict):
+                raise InputError(f"[{key}] must be a table")
+            tables[key] = _table(key, _TABLES[key], value)
+        elif key == "rate":
+            top["rate"] = float(value)
+        else:
+            raise InputError(f"unknown table or key {key!r} (expected {', '.join(_TABLES)}, "
+                             "rate)")
+    return FusionConfig(**tables, **top)
+
+
+def _table(name: str, cls: type, values: dict[str, Any]):
+    known = {f.name: f for f in fields(cls)}
+    kwargs = {}
+    defaults = cls()
+    for key, value in values.items():
+        if key not in known:
+            raise InputError(f"unknown key {name}.{key} (expected one of {', '.join(known)})")
+        default = getattr(defaults, key)
+        if isinstance(default, MappingProxyType):
+            if not isinstance(value, dict):
+                raise InputError(f"{name}.{key} must be a table of joint groups")
+            unknown = set(value) - set(JOINT_GROUPS)
+            if unknown:
+                raise InputError(f"unknown joint group {sorted(unknown)[0]!r} in {name}.{key}")
+            value = MappingProxyType({**default, **value})
+        elif isinstance(default, tuple):
+            value = tuple(value)
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def defaults_toml(config: FusionConfig | None = None) -> str:
+    """The configuration as a TOML file, every key commented with what it does."""
+    import inspect
+
+    config = FusionConfig() if config is None else config
+    lines = ["# skelfuse fusion configuration (skelfuse fuse --config FILE)",
+             "# Every key is optional; leave out what you do not change.", "",
+             "# Output rate in Hz for timestamped inputs; 0 takes the fastest camera's rate.",
+             f"rate = {config.rate!r}", ""]
+    for name, cls in _TABLES.items():
+        table = getattr(config, name)
+        lines.append(f"[{name}]")
+        source = inspect.getsource(cls)
+        for f in fields(cls):
+            comment = _field_comment(source, f.name)
+            if comment:
+                lines.extend(f"# {c}" for c in comment)
+            value = getattr(table, f.name)
+            if isinstance(value, MappingProxyType):
+                inner = ", ".join(f"{k} = {v!r}" for k, v in value.items())
+                lines.append(f"{f.name} = {{ {inner} }}")
+            elif isinstance(value, bool):
+                lines.append(f"{f.name} = {str(value).lower()}")
+            elif isinstance(value, str):
+                lines.append(f'{f.name} = "{value}"')
+            elif isinstance(value, tuple):
+                lines.append(f"{f.name} = [{', '.join(repr(v) for v in value)}]")
+            else:
+                lines.append(f"{f.name} = {value!r}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _field_comment(source: str, name: str) -> list[str]:
+    """The ``#:`` comment lines right above ``name:`` in a dataclass's source."""
+    lines = source.splitlines()
+    for k, line in enumerate(lines):
+        if line.strip().startswith(f"{name}:"):
+            comment = []
+            j = k - 1
+            while j >= 0 and lines[j].strip().startswith("#:"):
+                comment.insert(0, lines[j].strip()[2:].strip())
+                j -= 1
+            if not comment:  # a field sharing the comment of the field above it
+                j = k - 1
+                while j >= 0 and not lines[j].strip().startswith("#:"):
+                    j -= 1
+            return comment
+    return []

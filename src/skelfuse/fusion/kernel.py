@@ -1,0 +1,711 @@
+"""The sequential core of fusion, compiled with numba: associate, label, gate, fuse, filter,
+constrain — one tick after another, batched over people and joints.
+
+:func:`fuse_ticks` advances the filter state over ``K`` ticks of prepared observations
+(:class:`~skelfuse.fusion.observe.Observations`). Online, ``Fuser.step`` calls it with one
+tick; offline, ``Fuser.run`` calls it once with every tick: the same compiled computation, so
+online and offline agree to the last bit.
+
+Per joint the state is ``(position, velocity)``, 6 numbers, with a 6×6 covariance; a
+zero-velocity model keeps the velocity at zero. Measurements are positions with a full 3×3
+covariance: wider along the camera's viewing ray than across it. Formulas: the Kalman filter
+of thesis §2.6.1 with the constant-velocity model of §2.4.2 (continuous white-noise
+acceleration, Bar-Shalom et al. 2001, §6.2); information-weighted fusion of independent
+measurements (the inverse-covariance form of thesis §2.8.1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# indices into the float parameter vector
+F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
+F_RAY, F_BEST_W, F_OTHER_W, F_TOL, F_CONSTRAIN, F_ZERO_VEL, F_AUTO_LABEL = 6, 7, 8, 9, 10, 11, 12
+F_VEL_VAR, F_STIFFNESS, F_FORGET, F_MAX_VAR = 13, 14, 15, 16
+N_FLOAT = 17
+# indices into the integer parameter vector
+I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER = range(7)
+N_INT = 7
+
+RULE_CODES = {"covariance": 0, "sequential": 1, "average": 2, "weighted-average": 3,
+              "best-camera": 4, "extended-best-camera": 5}
+
+#: Bone-length histogram: 2 mm bins up to 1.2 m.
+BIN = 0.002
+BINS = 600
+
+
+@njit(cache=True)
+def _inv3(a, out):
+    """Inverse of a 3×3 matrix into ``out``; returns False when singular."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    if abs(det) < 1e-300:
+        return False
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+    return True
+
+
+@njit(cache=True)
+def _predict(x, p, dt, q, zero_velocity):
+    """Advance one joint's state ``x`` (6,) and covariance ``p`` (6, 6) by ``dt`` seconds."""
+    if zero_velocity:
+        for i in range(3):
+            x[3 + i] = 0.0
+            p[i, i] += q * dt
+        return
+    # x = F x with F = [[I, dt I], [0, I]]
+    for i in range(3):
+        x[i] += dt * x[3 + i]
+    # P = F P F^T, block-wise
+    for i in range(3):
+        for j in range(6):
+            p[i, j] += dt * p[3 + i, j]
+    for i in range(6):
+        for j in range(3):
+            p[i, j] += dt * p[i, 3 + j]
+    q11, q12, q22 = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
+    for i in range(3):
+        p[i, i] += q11
+        p[i, 3 + i] += q12
+        p[3 + i, i] += q12
+        p[3 + i, 3 + i] += q22
+
+
+@njit(cache=True)
+def _update(x, p, z, r, work3, inv3, gain):
+    """Kalman update of one joint with a position measurement ``z`` (3,), covariance ``r``."""
+    for i in range(3):
+        for j in range(3):
+            work3[i, j] = p[i, j] + r[i, j]
+    if not _inv3(work3, inv3):
+        return
+    for i in range(6):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += p[i, k] * inv3[k, j]
+            gain[i, j] = s
+    nu0, nu1, nu2 = z[0] - x[0], z[1] - x[1], z[2] - x[2]
+    for i in range(6):
+        x[i] += gain[i, 0] * nu0 + gain[i, 1] * nu1 + gain[i, 2] * nu2
+    # P = P - K P[:3, :]
+    old = p[:3, :].copy()
+    for i in range(6):
+        for j in range(6):
+            p[i, j] -= gain[i, 0] * old[0, j] + gain[i, 1] * old[1, j] + gain[i, 2] * old[2, j]
+    for i in range(6):
+        for j in range(i + 1, 6):
+            m = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = m
+            p[j, i] = m
+
+
+@njit(cache=True)
+def _mahalanobis2(x, p, z, r, work3, inv3):
+    for i in range(3):
+        for j in range(3):
+            work3[i, j] = p[i, j] + r[i, j]
+    if not _inv3(work3, inv3):
+        return 1e300
+    d = 0.0
+    for i in range(3):
+        for j in range(3):
+            d += (z[i] - x[i]) * inv3[i, j] * (z[j] - x[j])
+    return d
+
+
+@njit(cache=True)
+def _facing(x, pairs4):
+    """Horizontal unit vector the person faces, from the estimate's hips and shoulders."""
+    hl, hr, sl, sr = pairs4[0], pairs4[1], pairs4[2], pairs4[3]
+    vx = (x[hr, 0] - x[hl, 0]) + (x[sr, 0] - x[sl, 0])
+    vz = (x[hr, 2] - x[hl, 2]) + (x[sr, 2] - x[sl, 2])
+    # facing = up × (right - left), horizontal part
+    fx, fz = vz, -vx
+    norm = np.sqrt(fx * fx + fz * fz)
+    if not norm > 1e-9:
+        return 0.0, 0.0, False
+    return fx / norm, fz / norm, True
+
+
+@njit(cache=True)
+def _feet_facing(points, pairs4):
+    """Horizontal unit vector the toes point along (ankle to foot), whatever the labels say:
+    a mirrored skeleton swaps which foot is called left, not where the toes point. Only
+    trusted when both feet lie flat enough to point (5 cm horizontally) and agree."""
+    ax = points[pairs4[5], 0] - points[pairs4[4], 0]
+    az = points[pairs4[5], 2] - points[pairs4[4], 2]
+    bx = points[pairs4[7], 0] - points[pairs4[6], 0]
+    bz = points[pairs4[7], 2] - points[pairs4[6], 2]
+    na, nb = np.sqrt(ax * ax + az * az), np.sqrt(bx * bx + bz * bz)
+    if not (na > 0.05 and nb > 0.05):
+        return 0.0, 0.0, False
+    if (ax * bx + az * bz) / (na * nb) < 0.5:
+        return 0.0, 0.0, False
+    fx, fz = ax / na + bx / nb, az / na + bz / nb
+    norm = np.sqrt(fx * fx + fz * fz)
+    return fx / norm, fz / norm, True
+
+
+@njit(cache=True)
+def _mirrored_by_feet(points, pairs4):
+    """+1 when the labels face against the toes (mirrored), -1 when with them, 0 unknown."""
+    lx, lz, ok_labels = _facing(points, pairs4)
+    fx, fz, ok_feet = _feet_facing(points, pairs4)
+    if not (ok_labels and ok_feet):
+        return 0
+    cosine = lx * fx + lz * fz
+    if cosine < -0.5:
+        return 1
+    if cosine > 0.5:
+        return -1
+    return 0
+
+
+@njit(cache=True)
+def fuse_ticks(
+    tick_times, obs, states, ids, scores, sigmas, cam_pos,
+    sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint,
+    fpar, ipar,
+    x, pc, alive, init, last_obs, last_time, reject, person_ids, counters, assoc, last_seen,
+    flags, pending, against_feet, hist, hist_count, learned,
+    out, out_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
+):
+    """Advance the fusion state over ``K`` ticks; fills ``out`` ``(K, P, J, 3)`` and
+    ``out_ids`` ``(K, P)`` (person id per slot, -1 where none). All state arrays are updated
+    in place. ``store`` keeps filtered and predicted states for the RTS smoother."""
+    n_ticks, n_cams, n_slots, n_joints = states.shape
+    n_people = x.shape[0]
+    n_pairs = flags.shape[2]
+    n_bones = bones.shape[0]
+    rule = ipar[I_RULE]
+    zero_velocity = fpar[F_ZERO_VEL] > 0.5
+    work3 = np.empty((3, 3))
+    inv3 = np.empty((3, 3))
+    gain = np.empty((6, 3))
+    r = np.empty((3, 3))
+    z = np.empty(3)
+    info = np.empty((3, 3))
+    info_z = np.empty(3)
+    body_of = np.full((n_people, n_cams), -1, np.int64)
+    taken = np.zeros(n_people, np.bool_)
+    zk = np.empty((n_cams, 3))
+    rk = np.empty((n_cams, 3, 3))
+    keep = np.zeros(n_cams, np.bool_)
+    used = np.zeros(n_cams, np.bool_)
+    source = np.zeros(n_cams, np.int64)
+    tracked_now = np.zeros((n_people, n_joints), np.bool_)
+    measured = np.zeros((n_people, n_joints, 3))
+    anchor = np.zeros((n_people, 2))
+    anchored = np.zeros(n_people, np.bool_)
+    for k in range(n_ticks):
+        t = tick_times[k]
+        # ---- predict, drop people nobody has seen for too long
+        for p in range(n_people):
+            if not alive[p]:
+                continue
+            if t - last_seen[p] > fpar[F_TIMEOUT]:
+                alive[p] = False
+                for c in range(n_cams):
+                    assoc[p, c] = -1
+                continue
+            dt = t - last_time[p]
+            if store:
+                dts[k, p] = dt
+            if dt > 0:
+                for j in range(n_joints):
+                    if init[p, j]:
+                        _predict(x[p, j], pc[p, j], dt, q_joint[j], zero_velocity)
+                last_time[p] = t
+            if store:
+                xs_p[k, p] = x[p]
+                ps_p[k, p] = pc[p]
+        # ---- associate each camera's bodies with people
+        body_of[:, :] = -1
+        for p in range(n_people):
+            anchored[p] = alive[p] and init[p, root]
+            if anchored[p]:
+                anchor[p, 0] = x[p, root, 0]
+                anchor[p, 1] = x[p, root, 2]
+        for c in range(n_cams):
+            taken[:] = False
+            for b in range(n_slots):
+                body = ids[k, c, b]
+                if body < 0:
+                    continue
+                cx, cy, cz, n = 0.0, 0.0, 0.0, 0
+                for j in range(n_joints):
+                    if states[k, c, b, j] > 0:
+                        cx += obs[k, c, b, j, 0]
+                        cy += obs[k, c, b, j, 1]
+                        cz += obs[k, c, b, j, 2]
+                        n += 1
+                if n == 0:
+                    continue
+                cx, cy, cz = cx / n, cy / n, cz / n
+                chosen = -1
+                for p in range(n_people):
+                    if alive[p] and assoc[p, c] == body and not taken[p]:
+                        chosen = p
+                        break
+                if chosen < 0:
+                    best = fpar[F_ASSOC_GATE]
+                    for p in range(n_people):
+                        if not alive[p] or taken[p] or not anchored[p]:
+                            continue
+                        dx = cx - anchor[p, 0]
+                        dz = cz - anchor[p, 1]
+                        d = np.sqrt(dx * dx + dz * dz)
+                        if d < best:
+                            best = d
+                            chosen = p
+                    if chosen >= 0:
+                        assoc[chosen, c] = body
+                        # a camera behind the person is expected to see it mirrored
+                        fx, fz, ok = _facing(x[chosen], pairs4)
+                        behind = False
+                        if ok:
+                            vx = cam_pos[c, 0] - x[chosen, root, 0]
+                            vz = cam_pos[c, 2] - x[chosen, root, 2]
+                            behind = fx * vx + fz * vz < 0.0
+                        for i in range(n_pairs):
+                            flags[chosen, c, i] = behind and fpar[F_AUTO_LABEL] > 0.5
+                            pending[chosen, c, i] = 0
+                if chosen < 0:
+                    for p in range(n_people):
+                        if not alive[p]:
+                            chosen = p
+                            alive[p] = True
+                            person_ids[p] = counters[0]
+                            counters[0] += 1
+                            against_feet[p] = 0
+                            for j in range(n_joints):
+                                init[p, j] = False
+                                reject[p, j] = 0
+                            for cc in range(n_cams):
+                                assoc[p, cc] = -1
+                            for i in range(n_bones):
+                                hist_count[p, i] = 0
+                                learned[p, i] = 0.0
+                                for bb in range(hist.shape[2]):
+                                    hist[p, i, bb] = 0.0
+                            last_time[p] = t
+                            assoc[p, c] = body
+                            for i in range(n_pairs):
+                                flags[p, c, i] = False
+                                pending[p, c, i] = 0
+                            break
+                if chosen >= 0:
+                    taken[chosen] = True
+                    body_of[chosen, c] = b
+                    last_seen[chosen] = t
+                    if not anchored[chosen]:
+                        anchored[chosen] = True
+                        anchor[chosen, 0] = cx
+                        anchor[chosen, 1] = cz
+        # ---- per person: labels, then per joint: select, gate, fuse, update
+        tracked_now[:, :] = False
+        for p in range(n_people):
+            if not alive[p]:
+                out_ids[k, p] = -1
+                for j in range(n_joints):
+                    for a in range(3):
+                        out[k, p, j, a] = np.nan
+                continue
+            out_ids[k, p] = person_ids[p]
+            best_cam, best_score = -1, -1.0
+            for c in range(n_cams):
+                b = body_of[p, c]
+                if b >= 0 and scores[k, c, b] > best_score:
+                    best_score = scores[k, c, b]
+                    best_cam = c
+            fx, fz, have_facing = _facing(x[p], pairs4)
+            if not (init[p, pairs4[0]] and init[p, pairs4[1]] and init[p, pairs4[2]]
+                    and init[p, pairs4[3]]):
+                have_facing = False
+            # left/right labels of every camera against the estimate; a person not yet
+            # estimated takes the best camera's labels, each camera agreeing as a whole
+            if fpar[F_AUTO_LABEL] > 0.5 and best_cam >= 0:
+                fresh = True
+                for j in range(n_joints):
+                    if init[p, j]:
+                        fresh = False
+                        break
+                reference = best_cam
+                if fresh:
+                    # prefer the best camera whose labels agree with its toes (it sees the
+                    # front); a camera behind the person reports it mirrored
+                    reference, reference_score, reference_mirrored = -1, -1.0, False
+                    for c in range(n_cams):
+                        b = body_of[p, c]
+                        if b < 0:
+                            continue
+                        verdict = _mirrored_by_feet(obs[k, c, b], pairs4)
+                        score = scores[k, c, b] + (1.0 if verdict < 0 else 0.0)
+                        if score > reference_score:
+                            reference, reference_score = c, score
+                            reference_mirrored = verdict > 0
+                    for i in range(n_pairs):
+                        flags[p, reference, i] = reference_mirrored
+                        pending[p, reference, i] = 0
+                bb = body_of[p, reference]
+                for c in range(n_cams):
+                    b = body_of[p, c]
+                    if b < 0 or (fresh and c == reference):
+                        continue
+                    total_straight, total_crossed = 0.0, 0.0
+                    n_compared = 0
+                    for i in range(n_pairs):
+                        left = pair_of[i, 0]
+                        right = pair_of[i, 1]
+                        if states[k, c, b, left] == 0 or states[k, c, b, right] == 0:
+                            continue
+                        if fresh:
+                            if states[k, reference, bb, left] == 0 or \
+                                    states[k, reference, bb, right] == 0:
+                                continue
+                            swap = flags[p, reference, i]
+                            rl = obs[k, reference, bb, right if swap else left]
+                            rr = obs[k, reference, bb, left if swap else right]
+                        elif init[p, left] and init[p, right]:
+                            rl = x[p, left, :3]
+                            rr = x[p, right, :3]
+                        else:
+                            continue
+                        ol = obs[k, c, b, left]
+                        orr = obs[k, c, b, right]
+                        straight = (np.sqrt(((ol - rl) ** 2).sum())
+                                    + np.sqrt(((orr - rr) ** 2).sum()))
+                        crossed = (np.sqrt(((ol - rr) ** 2).sum())
+                                   + np.sqrt(((orr - rl) ** 2).sum()))
+                        total_straight += straight
+                        total_crossed += crossed
+                        n_compared += 1
+                    if fresh:
+                        mirrored = total_crossed < total_straight
+                        for i in range(n_pairs):
+                            flags[p, c, i] = mirrored
+                            pending[p, c, i] = 0
+                    elif n_compared > 0:
+                        # a tracker mirrors a whole skeleton: the camera's pairs decide
+                        # together, which no single noisy pair can sway
+                        if flags[p, c, 0]:
+                            current, other = total_crossed, total_straight
+                        else:
+                            current, other = total_straight, total_crossed
+                        if other < current - fpar[F_MARGIN] * np.sqrt(n_compared):
+                            pending[p, c, 0] += 1
+                            if pending[p, c, 0] >= ipar[I_HYST]:
+                                flipped = not flags[p, c, 0]
+                                for i in range(n_pairs):
+                                    flags[p, c, i] = flipped
+                                pending[p, c, 0] = 0
+                        else:
+                            pending[p, c, 0] = 0
+            # best camera per side for the extended best-camera rule
+            best_left, best_right = best_cam, best_cam
+            if rule == 5:
+                most_left, most_right = -1, -1
+                for c in range(n_cams):
+                    b = body_of[p, c]
+                    if b < 0:
+                        continue
+                    n_left, n_right = 0, 0
+                    for j in range(n_joints):
+                        src = j
+                        if pair_index[j] >= 0 and flags[p, c, pair_index[j]]:
+                            src = mirror[j]
+                        if states[k, c, b, src] == 2:
+                            if sides[j] == 1:
+                                n_left += 1
+                            elif sides[j] == 2:
+                                n_right += 1
+                    if n_left > most_left:
+                        most_left = n_left
+                        best_left = c
+                    if n_right > most_right:
+                        most_right = n_right
+                        best_right = c
+            for j in range(n_joints):
+                # each camera's report of joint j, its labels fixed
+                any_tracked = False
+                for c in range(n_cams):
+                    used[c] = False
+                    b = body_of[p, c]
+                    if b < 0:
+                        continue
+                    src = j
+                    if pair_index[j] >= 0 and flags[p, c, pair_index[j]]:
+                        src = mirror[j]
+                    source[c] = src
+                    s = states[k, c, b, src]
+                    if s == 0:
+                        continue
+                    used[c] = True
+                    if s == 2:
+                        any_tracked = True
+                    sigma = sigmas[k, c, b, src]
+                    if have_facing:
+                        vx = cam_pos[c, 0] - x[p, root, 0]
+                        vz = cam_pos[c, 2] - x[p, root, 2]
+                        nv = np.sqrt(vx * vx + vz * vz)
+                        if nv > 1e-9:
+                            cosine = (fx * vx + fz * vz) / nv
+                            sigma *= 1.0 + fpar[F_ANGLE_GAIN] * (1.0 - cosine) / 2.0
+                    ux = obs[k, c, b, src, 0] - cam_pos[c, 0]
+                    uy = obs[k, c, b, src, 1] - cam_pos[c, 1]
+                    uz = obs[k, c, b, src, 2] - cam_pos[c, 2]
+                    nu = np.sqrt(ux * ux + uy * uy + uz * uz)
+                    u0, u1, u2 = ux / nu, uy / nu, uz / nu
+                    lat = sigma * sigma
+                    extra = lat * (fpar[F_RAY] * fpar[F_RAY] - 1.0)
+                    for a in range(3):
+                        zk[c, a] = obs[k, c, b, src, a]
+                    rk[c, 0, 0] = lat + extra * u0 * u0
+                    rk[c, 1, 1] = lat + extra * u1 * u1
+                    rk[c, 2, 2] = lat + extra * u2 * u2
+                    rk[c, 0, 1] = rk[c, 1, 0] = extra * u0 * u1
+                    rk[c, 0, 2] = rk[c, 2, 0] = extra * u0 * u2
+                    rk[c, 1, 2] = rk[c, 2, 1] = extra * u1 * u2
+                # tracked reports only where any camera tracks the joint; else the best
+                # camera's inferred one (thesis §3.2.5)
+                if any_tracked:
+                    for c in range(n_cams):
+                        if used[c] and states[k, c, body_of[p, c], source[c]] != 2:
+                            used[c] = False
+                else:
+                    chosen, chosen_score = -1, -1.0
+                    for c in range(n_cams):
+                        if used[c] and scores[k, c, body_of[p, c]] > chosen_score:
+                            chosen_score = scores[k, c, body_of[p, c]]
+                            chosen = c
+                    for c in range(n_cams):
+                        used[c] = c == chosen
+                # the rule picks which reports count
+                if rule == 4 or rule == 5:
+                    want = best_cam
+                    if rule == 5:
+                        if sides[j] == 1:
+                            want = best_left
+                        elif sides[j] == 2:
+                            want = best_right
+                    if want >= 0 and used[want]:
+                        for c in range(n_cams):
+                            used[c] = c == want
+                    else:
+                        chosen, chosen_score = -1, -1.0
+                        for c in range(n_cams):
+                            if used[c] and scores[k, c, body_of[p, c]] > chosen_score:
+                                chosen_score = scores[k, c, body_of[p, c]]
+                                chosen = c
+                        for c in range(n_cams):
+                            used[c] = c == chosen
+                n_used = 0
+                for c in range(n_cams):
+                    if used[c]:
+                        n_used += 1
+                if n_used == 0:
+                    continue
+                # gate each report against the prediction; force acceptance after a while
+                n_keep = 0
+                for c in range(n_cams):
+                    keep[c] = used[c]
+                    if used[c] and init[p, j] and fpar[F_GATE_ON] > 0.5:
+                        d2 = _mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
+                        if d2 > gate_joint[j]:
+                            keep[c] = False
+                    if keep[c]:
+                        n_keep += 1
+                restart = False
+                if n_keep == 0:
+                    reject[p, j] += 1
+                    if reject[p, j] < ipar[I_FORCE]:
+                        continue
+                    for c in range(n_cams):
+                        keep[c] = used[c]
+                    restart = True
+                reject[p, j] = 0
+                # combine the kept reports into one measurement (also what bones learn from)
+                if rule == 0 or rule == 1:  # information-weighted
+                    info[:, :] = 0.0
+                    info_z[:] = 0.0
+                    for c in range(n_cams):
+                        if keep[c]:
+                            _inv3(rk[c], inv3)
+                            for a in range(3):
+                                for bb in range(3):
+                                    info[a, bb] += inv3[a, bb]
+                                    info_z[a] += inv3[a, bb] * zk[c, bb]
+                    _inv3(info, r)
+                    for a in range(3):
+                        z[a] = r[a, 0] * info_z[0] + r[a, 1] * info_z[1] + r[a, 2] * info_z[2]
+                else:
+                    total = 0.0
+                    z[:] = 0.0
+                    r[:, :] = 0.0
+                    for c in range(n_cams):
+                        if keep[c]:
+                            w = 1.0
+                            if rule == 3:
+                                w = fpar[F_BEST_W] if c == best_cam else fpar[F_OTHER_W]
+                            total += w
+                            for a in range(3):
+                                z[a] += w * zk[c, a]
+                                for bb in range(3):
+                                    r[a, bb] += w * w * rk[c, a, bb]
+                    if total <= 0.0:
+                        continue
+                    for a in range(3):
+                        z[a] /= total
+                        for bb in range(3):
+                            r[a, bb] /= total * total
+                for a in range(3):
+                    measured[p, j, a] = z[a]
+                if not init[p, j] or restart:
+                    for a in range(6):
+                        x[p, j, a] = z[a] if a < 3 else 0.0
+                        for bb in range(6):
+                            pc[p, j, a, bb] = 0.0
+                    for a in range(3):
+                        for bb in range(3):
+                            pc[p, j, a, bb] = r[a, bb]
+                        if not zero_velocity:
+                            pc[p, j, 3 + a, 3 + a] = fpar[F_VEL_VAR]
+                    init[p, j] = True
+                elif rule == 1:  # sequential: one update per camera
+                    for c in range(n_cams):
+                        if keep[c]:
+                            _update(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3, gain)
+                else:
+                    _update(x[p, j], pc[p, j], z, r, work3, inv3, gain)
+                last_obs[p, j] = t
+                if any_tracked:
+                    tracked_now[p, j] = True
+            # ---- bone lengths: learn from frames with both ends tracked, then constrain
+            if fpar[F_CONSTRAIN] > 0.5:
+                for i in range(n_bones):
+                    a, c = bones[i, 0], bones[i, 1]
+                    if tracked_now[p, a] and tracked_now[p, c]:
+                        # learn from this frame's measurements, not from the constrained
+                        # estimate, which would only confirm itself
+                        d = np.sqrt(((measured[p, c] - measured[p, a]) ** 2).sum())
+                        bin_ = int(d / BIN)
+                        if bin_ < hist.shape[2]:
+                            hist[p, i, bin_] += 1.0
+                            hist_count[p, i] += 1
+                counters[1] += 1
+                periodic = counters[1] % ipar[I_UPDATE_EVERY] == 0
+                for i in range(n_bones):
+                    # early on every new sample counts; later, re-estimate now and then
+                    early = hist_count[p, i] < 10 * ipar[I_MIN_SAMPLES] and \
+                        tracked_now[p, bones[i, 0]] and tracked_now[p, bones[i, 1]]
+                    if (periodic or early) and hist_count[p, i] >= ipar[I_MIN_SAMPLES]:
+                        total = 0.0
+                        for bb in range(hist.shape[2]):
+                            total += hist[p, i, bb]
+                        run = 0.0
+                        for bb in range(hist.shape[2]):
+                            run += hist[p, i, bb]
+                            if run >= 0.5 * total:
+                                learned[p, i] = (bb + 0.5) * BIN
+                                break
+                    if periodic and fpar[F_FORGET] > 0.0:
+                        # old evidence fades (time constant ``forget`` seconds)
+                        keep_share = np.exp(-ipar[I_UPDATE_EVERY] / (30.0 * fpar[F_FORGET]))
+                        for bb in range(hist.shape[2]):
+                            hist[p, i, bb] *= keep_share
+                for _sweep in range(ipar[I_SWEEPS]):
+                    for i in range(n_bones):
+                        a, c = bones[i, 0], bones[i, 1]
+                        if learned[p, i] <= 0.0 or not init[p, a] or not init[p, c]:
+                            continue
+                        dx = x[p, c, 0] - x[p, a, 0]
+                        dy = x[p, c, 1] - x[p, a, 1]
+                        dz = x[p, c, 2] - x[p, a, 2]
+                        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+                        if d < 1e-9:
+                            continue
+                        low = learned[p, i] * (1.0 - fpar[F_TOL])
+                        high = learned[p, i] * (1.0 + fpar[F_TOL])
+                        target = min(max(d, low), high)
+                        target += fpar[F_STIFFNESS] * (learned[p, i] - target)
+                        if target == d:
+                            continue
+                        va = pc[p, a, 0, 0] + pc[p, a, 1, 1] + pc[p, a, 2, 2]
+                        vc = pc[p, c, 0, 0] + pc[p, c, 1, 1] + pc[p, c, 2, 2]
+                        wc = vc / (va + vc) if va + vc > 0 else 0.5
+                        step = (target - d) / d
+                        x[p, c, 0] += wc * step * dx
+                        x[p, c, 1] += wc * step * dy
+                        x[p, c, 2] += wc * step * dz
+                        x[p, a, 0] -= (1.0 - wc) * step * dx
+                        x[p, a, 1] -= (1.0 - wc) * step * dy
+                        x[p, a, 2] -= (1.0 - wc) * step * dz
+            # ---- an estimate whose labels face against its toes for a while is mirrored
+            # as a whole (it locked onto a camera that saw the back): swap it
+            if fpar[F_AUTO_LABEL] > 0.5:
+                complete = True
+                for i in range(8):
+                    if not init[p, pairs4[i]]:
+                        complete = False
+                verdict = _mirrored_by_feet(x[p], pairs4) if complete else 0
+                # people walk forwards: labels facing against a brisk walk are mirrored
+                vx, vz = x[p, root, 3], x[p, root, 5]
+                speed = np.sqrt(vx * vx + vz * vz)
+                lx, lz, ok_labels = _facing(x[p], pairs4)
+                if complete and ok_labels and speed > 0.6:
+                    cosine = (lx * vx + lz * vz) / speed
+                    if cosine < -0.7:
+                        verdict += 1
+                    elif cosine > 0.7:
+                        verdict -= 1
+                # a leaky count: evidence against adds, evidence for takes away
+                against_feet[p] = max(0, against_feet[p] + verdict)
+                if against_feet[p] >= ipar[I_FLIP_AFTER]:
+                    against_feet[p] = 0
+                    for j in range(n_joints):
+                        jm = mirror[j]
+                        if jm > j:
+                            for a in range(6):
+                                tmp = x[p, j, a]
+                                x[p, j, a] = x[p, jm, a]
+                                x[p, jm, a] = tmp
+                                for bb in range(6):
+                                    tmp = pc[p, j, a, bb]
+                                    pc[p, j, a, bb] = pc[p, jm, a, bb]
+                                    pc[p, jm, a, bb] = tmp
+                            flag = init[p, j]
+                            init[p, j] = init[p, jm]
+                            init[p, jm] = flag
+                            tmp = last_obs[p, j]
+                            last_obs[p, j] = last_obs[p, jm]
+                            last_obs[p, jm] = tmp
+                    for c in range(n_cams):
+                        for i in range(n_pairs):
+                            flags[p, c, i] = not flags[p, c, i]
+                            pending[p, c, i] = 0
+            # ---- output: joints observed recently enough
+            for j in range(n_joints):
+                if init[p, j] and t - last_obs[p, j] > fpar[F_MAX_PRED]:
+                    init[p, j] = False
+                if init[p, j] and t > last_obs[p, j] and (
+                        pc[p, j, 0, 0] + pc[p, j, 1, 1] + pc[p, j, 2, 2] > fpar[F_MAX_VAR]):
+                    init[p, j] = False
+                for a in range(3):
+                    out[k, p, j, a] = x[p, j, a] if init[p, j] else np.nan
+            if store:
+                xs_f[k, p] = x[p]
+                ps_f[k, p] = pc[p]

@@ -1,0 +1,230 @@
+"""Sync, to world, skeleton mapping and the noise model: camera frames in, observations out.
+
+The stages before the sequential filter, vectorised over ticks. :func:`frames_from_recording`
+groups a whole recording into framesets (one per output tick); :func:`frames_from_frameset`
+does the same for one live frameset; both end in :func:`observations`, so online and offline
+observations are the same computation.
+
+Shapes: ``K`` ticks, ``C`` cameras, ``B`` body slots (the most any camera reported), ``J``
+joints of the fused skeleton. Positions are metres in the world frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..calibration import Calibration
+from ..errors import InputError
+from ..recording import STATE_INFERRED, STATE_TRACKED, CameraStream, Recording
+from ..skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
+from ..sync import match_frames, median_period
+from .config import FusionConfig, ObservationConfig
+
+__all__ = [
+    "CameraFrame",
+    "Observations",
+    "RawFrames",
+    "frames_from_frameset",
+    "frames_from_recording",
+    "fused_skeleton",
+    "observations",
+]
+
+
+@dataclass
+class CameraFrame:
+    """One camera's report at one tick (the live hub hands these to ``Fuser.step``).
+
+    Attributes
+    ----------
+    positions:
+        ``(B, J_c, 3)`` metres in the camera frame, NaN where absent.
+    states:
+        ``(B, J_c)`` uint8 tracking states.
+    body_ids:
+        ``(B,)`` int64 body ids, -1 for an empty slot.
+    """
+
+    positions: np.ndarray
+    states: np.ndarray
+    body_ids: np.ndarray
+
+
+@dataclass
+class RawFrames:
+    """Framesets for ``K`` ticks, still in each camera's frame and skeleton.
+
+    ``positions[c]`` is ``(K, B_c, J_c, 3)``, ``states[c]`` ``(K, B_c, J_c)``, ``body_ids[c]``
+    ``(K, B_c)``; a camera with no frame at a tick has its slots empty there.
+    """
+
+    tick_times: np.ndarray
+    cameras: list[str]
+    skeletons: list[SkeletonDefinition]
+    positions: list[np.ndarray]
+    states: list[np.ndarray]
+    body_ids: list[np.ndarray]
+
+
+@dataclass
+class Observations:
+    """What the sequential filter consumes, for ``K`` ticks.
+
+    Attributes
+    ----------
+    tick_times:
+        ``(K,)`` seconds, world clock.
+    positions:
+        ``(K, C, B, J, 3)`` metres, world frame, fused skeleton; NaN where absent.
+    states:
+        ``(K, C, B, J)`` uint8.
+    body_ids:
+        ``(K, C, B)`` int64, -1 for an empty slot.
+    scores:
+        ``(K, C, B)`` share of the body's joints the camera tracks.
+    sigmas:
+        ``(K, C, B, J)`` metres: σ across the viewing ray from the noise model, before the
+        facing-angle factor (which needs the estimate, so the filter applies it).
+    camera_positions:
+        ``(C, 3)`` metres, world frame.
+    """
+
+    tick_times: np.ndarray
+    positions: np.ndarray
+    states: np.ndarray
+    body_ids: np.ndarray
+    scores: np.ndarray
+    sigmas: np.ndarray
+    camera_positions: np.ndarray
+
+
+def fused_skeleton(skeletons: Sequence[SkeletonDefinition]) -> SkeletonDefinition:
+    """The skeleton a rig fuses into: the cameras' own if they share one, else Kinect v2."""
+    names = {s.name for s in skeletons}
+    return skeletons[0] if len(names) == 1 else get_skeleton("kinect_v2")
+
+
+def _ticks(streams: Sequence[CameraStream], offsets: Sequence[float], rate: float) -> np.ndarray:
+    """Output ticks on the world clock covering every camera."""
+    if all(s.timestamps_nominal for s in streams) and not any(offsets):
+        # synchronised files without timestamps: output frame k is input frame k
+        return np.arange(max(s.n_frames for s in streams)) / (rate or 30.0)
+    period = 1.0 / rate if rate else min(median_period(s.timestamps) for s in streams)
+    start = min(s.timestamps[0] + o for s, o in zip(streams, offsets, strict=True))
+    end = max(s.timestamps[-1] + o for s, o in zip(streams, offsets, strict=True))
+    count = int(np.floor((end - start) / period + 0.5)) + 1
+    return start + period * np.arange(count)
+
+
+def frames_from_recording(
+    recording: Recording, calibration: Calibration, rate: float = 0.0
+) -> RawFrames:
+    """Group a recording into one frameset per output tick (the sync stage).
+
+    Timestamped cameras are put on the world clock with the calibration's ``time_offset``;
+    each tick takes each camera's nearest frame within half a frame period, and a camera with
+    no such frame contributes nothing at that tick.
+    """
+    streams = recording.streams()
+    offsets = [calibration.camera(s.name).time_offset for s in streams]
+    ticks = _ticks(streams, offsets, rate)
+    positions, states, ids = [], [], []
+    for stream, offset in zip(streams, offsets, strict=True):
+        index = match_frames(stream.timestamps, ticks, time_offset=offset)
+        have = index >= 0
+        take = np.where(have, index, 0)
+        p = stream.positions[take]
+        s = stream.states[take]
+        b = stream.body_ids[take]
+        p[~have] = np.nan
+        s[~have] = 0
+        b[~have] = -1
+        positions.append(p)
+        states.append(s)
+        ids.append(b)
+    return RawFrames(ticks, [s.name for s in streams], [s.skeleton for s in streams],
+                     positions, states, ids)
+
+
+def frames_from_frameset(
+    time: float, frameset: Mapping[str, CameraFrame | None], cameras: Sequence[str],
+    skeletons: Sequence[SkeletonDefinition],
+) -> RawFrames:
+    """One live frameset (camera name -> its frame, or None) as ``K = 1`` raw frames."""
+    positions, states, ids = [], [], []
+    for name, skeleton in zip(cameras, skeletons, strict=True):
+        frame = frameset.get(name)
+        if frame is None:
+            positions.append(np.full((1, 0, skeleton.n_joints, 3), np.nan))
+            states.append(np.zeros((1, 0, skeleton.n_joints), np.uint8))
+            ids.append(np.full((1, 0), -1, np.int64))
+            continue
+        p = np.asarray(frame.positions, dtype=np.float64)
+        if p.ndim != 3 or p.shape[1:] != (skeleton.n_joints, 3):
+            raise InputError(f"camera {name!r}: expected positions (B, {skeleton.n_joints}, 3), "
+                             f"got {p.shape}")
+        positions.append(p[None])
+        states.append(np.asarray(frame.states, dtype=np.uint8)[None])
+        ids.append(np.asarray(frame.body_ids, dtype=np.int64)[None])
+    return RawFrames(np.array([float(time)]), list(cameras), list(skeletons), positions,
+                     states, ids)
+
+
+def observations(
+    raw: RawFrames,
+    calibration: Calibration,
+    skeleton: SkeletonDefinition,
+    config: FusionConfig,
+) -> Observations:
+    """To world, onto the fused skeleton, manual mirror flags, and the noise model."""
+    cameras = len(raw.cameras)
+    ticks = raw.tick_times.shape[0]
+    slots = max([p.shape[1] for p in raw.positions] + [1])
+    joints = skeleton.n_joints
+    positions = np.full((ticks, cameras, slots, joints, 3), np.nan)
+    states = np.zeros((ticks, cameras, slots, joints), np.uint8)
+    ids = np.full((ticks, cameras, slots), -1, np.int64)
+    depth = np.full((ticks, cameras, slots, joints), np.nan)
+    camera_positions = np.zeros((cameras, 3))
+    mirror = set(config.labels.mirror)
+    unknown = mirror - set(raw.cameras)
+    if unknown:
+        raise InputError(f"--mirror names camera {sorted(unknown)[0]!r}, which is not an input "
+                         f"(cameras: {', '.join(raw.cameras)})")
+    for c, name in enumerate(raw.cameras):
+        pose = calibration.camera(name).world_from_camera
+        camera_positions[c] = pose[:3, 3]
+        p, s = raw.positions[c], raw.states[c]
+        if raw.skeletons[c].name != skeleton.name:
+            p, s = map_joints(p, s, joint_mapping(raw.skeletons[c], skeleton))
+        if name in mirror:
+            p, s = p[..., skeleton.mirror, :], s[..., skeleton.mirror]
+        b = p.shape[1]
+        positions[:, c, :b] = p @ pose[:3, :3].T + pose[:3, 3]
+        states[:, c, :b] = s
+        ids[:, c, :b] = raw.body_ids[c]
+        depth[:, c, :b] = p[..., 2]
+    absent = ~np.isfinite(positions).all(axis=-1) | (ids[..., None] < 0)
+    states[absent] = 0
+    positions[absent] = np.nan
+    seen = states > 0
+    count = seen.sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scores = np.where(count > 0, (states == STATE_TRACKED).sum(axis=-1) / joints, 0.0)
+    sigmas = _sigmas(config.observation, skeleton, states, depth, scores)
+    return Observations(raw.tick_times, positions, states, ids, scores, sigmas,
+                        camera_positions)
+
+
+def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.ndarray,
+            depth: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """``(K, C, B, J)`` σ across the ray (metres), all factors but the facing angle."""
+    group = np.array([model.group_scale[g] for g in skeleton.groups])
+    z = np.clip(np.nan_to_num(depth, nan=model.reference_depth), 0.3, None)
+    sigma = model.tracked_sigma * group * (z / model.reference_depth) ** model.depth_exponent
+    sigma = sigma * np.where(states == STATE_INFERRED, model.inferred_factor, 1.0)
+    sigma = sigma * (1.0 + model.score_gain * (1.0 - scores))[..., None]
+    return sigma

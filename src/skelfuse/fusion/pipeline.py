@@ -1,0 +1,299 @@
+"""The fusion pipeline: ``Fuser.step(frameset)`` online, ``Fuser.run(recording)`` offline.
+
+Both prepare observations with the same vectorised stages (:mod:`skelfuse.fusion.observe`)
+and advance the same compiled sequential core (:func:`skelfuse.fusion.kernel.fuse_ticks`):
+online with one tick per call, offline with all ticks in one call. A test holds the two
+equal. The offline path can add a Rauch–Tung–Striebel smoother (``filter.smooth``).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..calibration import Calibration
+from ..errors import InputError
+from ..recording import PoseSequence, Recording
+from ..skeletons import SkeletonDefinition, get_skeleton
+from . import kernel
+from .config import FusionConfig
+from .observe import (
+    CameraFrame,
+    Observations,
+    frames_from_frameset,
+    frames_from_recording,
+    fused_skeleton,
+    observations,
+)
+
+__all__ = ["FusedFrame", "Fuser", "fuse_recording"]
+
+
+@dataclass
+class FusedFrame:
+    """The fused skeletons of one tick.
+
+    Attributes
+    ----------
+    time:
+        Seconds, world clock.
+    positions:
+        ``(N, J, 3)`` metres, world frame, for the N people present; NaN joints not estimated.
+    person_ids:
+        ``(N,)`` stable person ids.
+    """
+
+    time: float
+    positions: np.ndarray
+    person_ids: np.ndarray
+
+
+class Fuser:
+    """Fuses the cameras of one rig into one skeleton per person.
+
+    Parameters
+    ----------
+    cameras:
+        Camera names, in a fixed order.
+    skeletons:
+        Each camera's skeleton definition (or name).
+    calibration:
+        Extrinsics (and clock offsets) of every camera; a camera missing from it is an error.
+    config:
+        All parameters (:class:`~skelfuse.fusion.config.FusionConfig`).
+    skeleton:
+        The fused skeleton; default: the cameras' own if they share one, else Kinect v2.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[str],
+        skeletons: Sequence[SkeletonDefinition | str],
+        calibration: Calibration,
+        config: FusionConfig | None = None,
+        skeleton: SkeletonDefinition | str | None = None,
+    ) -> None:
+        self.config = FusionConfig() if config is None else config
+        self.cameras = list(cameras)
+        self.camera_skeletons = [get_skeleton(s) for s in skeletons]
+        for name in self.cameras:
+            calibration.camera(name)  # a clear error for a camera the calibration lacks
+        self.calibration = calibration
+        self.skeleton = (fused_skeleton(self.camera_skeletons) if skeleton is None
+                         else get_skeleton(skeleton))
+        self._static = _static_arrays(self.skeleton, self.config)
+        self.reset()
+
+    # ----- state ------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget everyone: the next tick starts afresh."""
+        people = self.config.association.max_people
+        joints = self.skeleton.n_joints
+        cams = len(self.cameras)
+        pairs = len(self.skeleton.mirror_pairs)
+        bones = len(self.skeleton.bones)
+        self._state = {
+            "x": np.zeros((people, joints, 6)),
+            "pc": np.zeros((people, joints, 6, 6)),
+            "alive": np.zeros(people, np.bool_),
+            "init": np.zeros((people, joints), np.bool_),
+            "last_obs": np.zeros((people, joints)),
+            "last_time": np.zeros(people),
+            "reject": np.zeros((people, joints), np.int64),
+            "person_ids": np.full(people, -1, np.int64),
+            "counters": np.zeros(2, np.int64),
+            "assoc": np.full((people, cams), -1, np.int64),
+            "last_seen": np.zeros(people),
+            "flags": np.zeros((people, cams, pairs), np.bool_),
+            "pending": np.zeros((people, cams, pairs), np.int64),
+            "against_feet": np.zeros(people, np.int64),
+            "hist": np.zeros((people, bones, kernel.BINS)),
+            "hist_count": np.zeros((people, bones), np.int64),
+            "learned": np.zeros((people, bones)),
+        }
+
+    def learned_bone_lengths(self) -> dict[int, np.ndarray]:
+        """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
+        s = self._state
+        return {int(s["person_ids"][p]): s["learned"][p].copy()
+                for p in np.flatnonzero(s["alive"])}
+
+    # ----- online -----------------------------------------------------------------------
+    def step(self, time: float, frameset: Mapping[str, CameraFrame | None]) -> FusedFrame:
+        """Fuse one tick: each camera's frame (or None when it has none) at world time
+        ``time`` (seconds; each camera's ``time_offset`` already applied by the caller)."""
+        raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
+        prepared = observations(raw, self.calibration, self.skeleton, self.config)
+        out, out_ids, _ = self._advance(prepared, store=False)
+        present = out_ids[0] >= 0
+        return FusedFrame(float(time), out[0, present], out_ids[0, present])
+
+    # ----- offline ----------------------------------------------------------------------
+    def run(self, recording: Recording, *, progress=None) -> PoseSequence:
+        """Fuse a whole recording; returns the people as a :class:`PoseSequence` (world).
+
+        ``progress``, if given, is called with ``(done, total)`` ticks as work proceeds.
+        """
+        self._check_cameras(recording)
+        raw = frames_from_recording(recording, self.calibration, self.config.rate)
+        prepared = observations(raw, self.calibration, self.skeleton, self.config)
+        smooth = self.config.filter.smooth and self.config.filter.kind == "kalman"
+        out, out_ids, stored = self._advance(prepared, store=smooth, progress=progress)
+        if smooth:
+            out = _rts_smooth(out, out_ids, stored, self.config.filter.motion == "zero-velocity",
+                              self._static["q_joint"])
+        return _to_pose_sequence(prepared.tick_times, out, out_ids, self.skeleton)
+
+    def _check_cameras(self, recording: Recording) -> None:
+        if recording.camera_names != self.cameras:
+            raise InputError(f"the recording's cameras {recording.camera_names} are not the "
+                             f"fuser's {self.cameras}")
+
+    def _advance(self, prepared: Observations, store: bool, progress=None):
+        ticks = prepared.tick_times.shape[0]
+        people = self.config.association.max_people
+        joints = self.skeleton.n_joints
+        out = np.full((ticks, people, joints, 3), np.nan)
+        out_ids = np.full((ticks, people), -1, np.int64)
+        shape = (ticks, people, joints) if store else (0, people, joints)
+        stored = {
+            "xs_f": np.zeros((*shape, 6)), "ps_f": np.zeros((*shape, 6, 6)),
+            "xs_p": np.zeros((*shape, 6)), "ps_p": np.zeros((*shape, 6, 6)),
+            "dts": np.zeros(shape[:2]),
+        }
+        chunk = ticks if progress is None else max(1, min(ticks, 3000))
+        for start in range(0, ticks, chunk):
+            stop = min(ticks, start + chunk)
+            part = slice(start, stop)
+            sub = {k: (v[part] if store else v) for k, v in stored.items()}
+            kernel.fuse_ticks(
+                prepared.tick_times[part], prepared.positions[part], prepared.states[part],
+                prepared.body_ids[part], prepared.scores[part], prepared.sigmas[part],
+                prepared.camera_positions,
+                *self._static["arrays"],
+                **self._state,
+                out=out[part], out_ids=out_ids[part], store=store, **sub,
+            )
+            if progress is not None:
+                progress(stop, ticks)
+        return out, out_ids, stored
+
+
+def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
+    """Skeleton topology and parameters as the arrays the kernel takes."""
+    joints = skeleton.n_joints
+    sides = np.array([{"centre": 0, "left": 1, "right": 2}[s] for s in skeleton.sides], np.int64)
+    pairs = skeleton.mirror_pairs.astype(np.int64).reshape(-1, 2)
+    pair_index = np.full(joints, -1, np.int64)
+    for i, (left, right) in enumerate(pairs):
+        pair_index[left] = pair_index[right] = i
+    try:
+        pairs4 = np.array([skeleton.index(n) for n in
+                           ("HipLeft", "HipRight", "ShoulderLeft", "ShoulderRight",
+                            "AnkleLeft", "FootLeft", "AnkleRight", "FootRight")], np.int64)
+    except InputError:
+        raise InputError(f"the {skeleton.title} skeleton lacks hips, shoulders or feet; "
+                         "it cannot be fused") from None
+    filt = config.filter
+    groups = skeleton.groups
+    q_joint = np.array([filt.group_process_noise[g] for g in groups]) * filt.process_noise
+    gate_joint = np.array([config.outliers.group_gate[g] for g in groups]) * config.outliers.gate
+    unfiltered = filt.kind == "none"
+    if unfiltered:
+        q_joint = np.full(joints, 1e8)
+    fpar = np.zeros(kernel.N_FLOAT)
+    fpar[kernel.F_MARGIN] = config.labels.margin
+    fpar[kernel.F_GATE_ON] = float(config.outliers.enabled and not unfiltered)
+    fpar[kernel.F_MAX_PRED] = 1e-9 if unfiltered else filt.max_prediction
+    fpar[kernel.F_ASSOC_GATE] = config.association.gate
+    fpar[kernel.F_TIMEOUT] = config.association.timeout
+    fpar[kernel.F_ANGLE_GAIN] = config.observation.angle_gain
+    fpar[kernel.F_RAY] = config.observation.ray_factor
+    fpar[kernel.F_BEST_W] = config.rule.best_weight
+    fpar[kernel.F_OTHER_W] = config.rule.other_weight
+    fpar[kernel.F_TOL] = config.constraints.tolerance
+    fpar[kernel.F_CONSTRAIN] = float(config.constraints.enabled)
+    fpar[kernel.F_ZERO_VEL] = float(filt.motion == "zero-velocity")
+    fpar[kernel.F_AUTO_LABEL] = float(config.labels.auto)
+    fpar[kernel.F_VEL_VAR] = 1.0
+    fpar[kernel.F_STIFFNESS] = config.constraints.stiffness
+    fpar[kernel.F_FORGET] = config.constraints.forget
+    fpar[kernel.F_MAX_VAR] = 3.0 * filt.max_uncertainty**2
+    ipar = np.zeros(kernel.N_INT, np.int64)
+    ipar[kernel.I_RULE] = kernel.RULE_CODES[config.rule.rule]
+    ipar[kernel.I_HYST] = config.labels.frames
+    ipar[kernel.I_FORCE] = config.outliers.force_after
+    ipar[kernel.I_MIN_SAMPLES] = config.constraints.min_samples
+    ipar[kernel.I_UPDATE_EVERY] = config.constraints.update_every
+    ipar[kernel.I_SWEEPS] = config.constraints.sweeps
+    ipar[kernel.I_FLIP_AFTER] = config.labels.flip_after
+    arrays = (sides, pairs, pair_index, skeleton.mirror.astype(np.int64),
+              skeleton.bones.astype(np.int64), pairs4, int(skeleton.root), q_joint, gate_joint,
+              fpar, ipar)
+    return {"arrays": arrays, "q_joint": q_joint}
+
+
+def _to_pose_sequence(times: np.ndarray, out: np.ndarray, out_ids: np.ndarray,
+                      skeleton: SkeletonDefinition) -> PoseSequence:
+    """Slots -> people: one column per person id ever seen, in order of appearance."""
+    ids = [int(i) for i in dict.fromkeys(out_ids[out_ids >= 0].tolist())]
+    positions = np.full((times.shape[0], len(ids), skeleton.n_joints, 3), np.nan)
+    for column, person in enumerate(ids):
+        k, p = np.nonzero(out_ids == person)
+        positions[k, column] = out[k, p]
+    return PoseSequence(times, positions, np.array(ids, np.int64), skeleton)
+
+
+def _rts_smooth(out, out_ids, stored, zero_velocity: bool, q_joint) -> np.ndarray:
+    """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time.
+
+    ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with ``C = P_f[k] Fᵀ P_p[k+1]⁻¹``, per
+    joint, where the same person holds the slot in both ticks and the joint is estimated.
+    """
+    xs_f, ps_f, xs_p, ps_p, dts = (stored[k] for k in ("xs_f", "ps_f", "xs_p", "ps_p", "dts"))
+    ticks = out.shape[0]
+    smoothed = xs_f.copy()
+    p_s = ps_f.copy()
+    eye = np.eye(6)
+    for k in range(ticks - 2, -1, -1):
+        same = (out_ids[k] == out_ids[k + 1]) & (out_ids[k] >= 0)
+        valid = same[:, None] & np.isfinite(out[k, :, :, 0]) & np.isfinite(out[k + 1, :, :, 0])
+        if not valid.any():
+            continue
+        dt = dts[k + 1][:, None, None, None]
+        f = np.broadcast_to(eye, (*valid.shape, 6, 6)).copy()
+        if zero_velocity:
+            f[..., 3:, 3:] = 0.0
+        else:
+            f[..., 0, 3] = f[..., 1, 4] = f[..., 2, 5] = dt[..., 0, 0]
+        gain = ps_f[k] @ np.swapaxes(f, -1, -2) @ np.linalg.pinv(ps_p[k + 1])
+        new_x = xs_f[k] + (gain @ (smoothed[k + 1] - xs_p[k + 1])[..., None])[..., 0]
+        new_p = ps_f[k] + gain @ (p_s[k + 1] - ps_p[k + 1]) @ np.swapaxes(gain, -1, -2)
+        smoothed[k] = np.where(valid[..., None], new_x, smoothed[k])
+        p_s[k] = np.where(valid[..., None, None], new_p, p_s[k])
+    result = out.copy()
+    finite = np.isfinite(out[..., 0])
+    result[finite] = smoothed[..., :3][finite]
+    return result
+
+
+def fuse_recording(
+    recording: Recording,
+    calibration: Calibration | None = None,
+    config: FusionConfig | None = None,
+    *,
+    progress=None,
+) -> PoseSequence:
+    """Fuse every camera of ``recording`` (its own calibration unless one is given)."""
+    calibration = recording.calibration if calibration is None else calibration
+    if calibration is None:
+        raise InputError("the recording has no calibration; give one (skelfuse calibrate)")
+    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                  calibration, config)
+    start = _time.perf_counter()
+    result = fuser.run(recording, progress=progress)
+    fuser.last_run_seconds = _time.perf_counter() - start
+    return result
