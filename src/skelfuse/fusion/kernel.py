@@ -594,6 +594,9 @@ def fuse_ticks(
                 last_obs[p, j] = t
                 if any_tracked:
                     tracked_now[p, j] = True
+            if store:  # the smoother works on the filter's own states, before constraints
+                xs_f[k, p] = x[p]
+                ps_f[k, p] = pc[p]
             # ---- bone lengths: learn from frames with both ends tracked, then constrain
             if fpar[F_CONSTRAIN] > 0.5:
                 for i in range(n_bones):
@@ -706,6 +709,3 @@ def fuse_ticks(
                     init[p, j] = False
                 for a in range(3):
                     out[k, p, j, a] = x[p, j, a] if init[p, j] else np.nan
-            if store:
-                xs_f[k, p] = x[p]
-                ps_f[k, p] = pc[p]

@@ -142,10 +142,15 @@ class Fuser:
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
         smooth = self.config.filter.smooth and self.config.filter.kind == "kalman"
         out, out_ids, stored = self._advance(prepared, store=smooth, progress=progress)
+        sequence_out = out
         if smooth:
-            out = _rts_smooth(out, out_ids, stored, self.config.filter.motion == "zero-velocity",
-                              self._static["q_joint"])
-        return _to_pose_sequence(prepared.tick_times, out, out_ids, self.skeleton)
+            sequence_out = _rts_smooth(out, out_ids, stored,
+                                       self.config.filter.motion == "zero-velocity")
+        result = _to_pose_sequence(prepared.tick_times, sequence_out, out_ids, self.skeleton)
+        if smooth and self.config.constraints.enabled:
+            result.positions[:] = _constrain_sequence(result.positions, self.skeleton,
+                                                      self.config.constraints)
+        return result
 
     def _check_cameras(self, recording: Recording) -> None:
         if recording.camera_names != self.cameras:
@@ -247,7 +252,32 @@ def _to_pose_sequence(times: np.ndarray, out: np.ndarray, out_ids: np.ndarray,
     return PoseSequence(times, positions, np.array(ids, np.int64), skeleton)
 
 
-def _rts_smooth(out, out_ids, stored, zero_velocity: bool, q_joint) -> np.ndarray:
+def _constrain_sequence(positions: np.ndarray, skeleton: SkeletonDefinition, constraints
+                        ) -> np.ndarray:
+    """Bone constraints on a whole smoothed sequence ``(T, P, J, 3)``: each person's bone
+    lengths are the median over the sequence; each bone is clipped to the tolerance and pulled
+    ``stiffness`` of the way to that length, parents first, both ends moving equally."""
+    out = positions.copy()
+    lengths = np.linalg.norm(out[:, :, skeleton.bones[:, 1]] - out[:, :, skeleton.bones[:, 0]],
+                             axis=-1)  # (T, P, bones)
+    with np.errstate(all="ignore"):
+        learned = np.nanmedian(lengths, axis=0)  # (P, bones)
+    for _ in range(constraints.sweeps):
+        for i, (parent, child) in enumerate(skeleton.bones):
+            bone = out[:, :, child] - out[:, :, parent]
+            length = np.linalg.norm(bone, axis=-1)
+            target = np.clip(length, learned[:, i] * (1 - constraints.tolerance),
+                             learned[:, i] * (1 + constraints.tolerance))
+            target = target + constraints.stiffness * (learned[:, i] - target)
+            with np.errstate(all="ignore"):
+                step = np.where(length > 1e-9, (target - length) / length, 0.0)
+            step = np.nan_to_num(step)[..., None] * bone
+            out[:, :, child] += 0.5 * step
+            out[:, :, parent] -= 0.5 * step
+    return out
+
+
+def _rts_smooth(out, out_ids, stored, zero_velocity: bool) -> np.ndarray:
     """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time.
 
     ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with ``C = P_f[k] Fᵀ P_p[k+1]⁻¹``, per
