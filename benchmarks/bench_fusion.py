@@ -1,0 +1,78 @@
+"""Fusion speed: the online step (ms per tick) and offline frames per second.
+
+Run from the project root:  python benchmarks/bench_fusion.py
+
+Online: ``Fuser.step`` on every tick of a simulated four-camera recording (Kinect v2, 25
+joints), median and 95th percentile. Offline: ``Fuser.run`` over three cameras, frames per
+second, the recording repeated to about a minute so fixed costs do not dominate. The numba
+kernel's one-time compile (cached on disk after the first run) is reported separately.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+
+from skelfuse.fusion.observe import CameraFrame, frames_from_recording
+from skelfuse.fusion.pipeline import Fuser
+from skelfuse.recording import CameraStream, Recording
+from skelfuse.sim.simulate import simulate
+
+
+def _longer(recording: Recording, times: int) -> Recording:
+    """The recording played ``times`` times back to back (timestamps continued)."""
+    streams = []
+    for stream in recording.streams():
+        period = float(np.median(np.diff(stream.timestamps)))
+        span = stream.timestamps[-1] - stream.timestamps[0] + period
+        streams.append(CameraStream(
+            stream.name, stream.skeleton,
+            np.concatenate([stream.timestamps + k * span for k in range(times)]),
+            np.concatenate([stream.positions] * times), np.concatenate([stream.states] * times),
+            np.concatenate([stream.body_ids] * times)))
+    return Recording.from_streams(streams, calibration=recording.calibration)
+
+
+def main() -> None:
+    print(f"skelfuse fusion benchmark — {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
+          f"{os.cpu_count()} cores, Python {platform.python_version()}")
+    four = simulate("cmu_131_01", "around-4", "kinect2", 0).recording
+    start = time.perf_counter()
+    fuser = Fuser(four.camera_names, [s.skeleton for s in four.streams()], four.calibration)
+    fuser.run(four)
+    print(f"  first run, including loading or compiling the kernel: "
+          f"{time.perf_counter() - start:.2f} s")
+
+    raw = frames_from_recording(four, four.calibration)
+    times = []
+    for _ in range(3):
+        fuser.reset()
+        for k, tick in enumerate(raw.tick_times):
+            frameset = {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
+                                          raw.body_ids[c][k])
+                        for c, name in enumerate(raw.cameras)}
+            begin = time.perf_counter()
+            fuser.step(tick, frameset)
+            times.append(time.perf_counter() - begin)
+    times = np.array(times) * 1000
+    print(f"  online step, 4 cameras × 25 joints: median {np.median(times):.3f} ms, "
+          f"p95 {np.percentile(times, 95):.3f} ms")
+
+    three = _longer(simulate("cmu_131_01", "front-3", "kinect2", 0).recording, 8)
+    fuser = Fuser(three.camera_names, [s.skeleton for s in three.streams()], three.calibration)
+    best = np.inf
+    for _ in range(3):
+        fuser.reset()
+        begin = time.perf_counter()
+        result = fuser.run(three)
+        best = min(best, time.perf_counter() - begin)
+    frames = result.timestamps.size
+    print(f"  offline run, 3 cameras × 25 joints, {frames} frames: {frames / best:,.0f} "
+          f"frames/s ({1e6 * best / frames:.0f} µs per frame)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""Fusion accuracy across rigs, clips and seeds, against every baseline — the README table.
+
+Run from the project root:  python benchmarks/fusion_accuracy.py [--seeds 2] [--quick]
+
+Every BVH clip in ../shared/data/bvh and the shipped sample, on the rigs below, Kinect v2
+sensors. Clips are split in two halves: the default settings were chosen on the first half
+(``--split tune``), and the figures reported are on the second (``--split held-out``, the
+default). Per rig the table gives medians over clips and seeds of: fused MPJPE over the best
+single camera's, and over each baseline's; jitter over the truth's; lag; coverage of the
+joint-frames some camera sees; left/right label errors after the first second. "÷best,same"
+compares fusion with the best camera on the joint-frames that camera sees (fusion also covers
+frames where only weaker cameras see the person, which the plain ratio holds against it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from skelfuse.baselines import baselines
+from skelfuse.fusion.config import RULES, FusionConfig
+from skelfuse.fusion.pipeline import fuse_recording
+from skelfuse.fusion.smoothers import smooth_pose_sequence
+from skelfuse.metrics import evaluate
+from skelfuse.recording import PoseSequence
+from skelfuse.sim.simulate import simulate
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+RIGS = ("thesis-90", "thesis-facing", "front-3", "around-4", "random:1", "random:2")
+
+
+def clips(split: str) -> list[str]:
+    every = sorted(str(p) for p in DATA.glob("bvh/**/*.bvh")) + ["cmu_131_01"]
+    return every[0::2] if split == "tune" else every[1::2]
+
+
+def after(sequence: PoseSequence, seconds: float) -> PoseSequence:
+    keep = sequence.timestamps >= sequence.timestamps[0] + seconds
+    return PoseSequence(sequence.timestamps[keep], sequence.positions[keep],
+                        sequence.person_ids, sequence.skeleton)
+
+
+def on_frames_of(fused: PoseSequence, other: PoseSequence) -> PoseSequence:
+    """``fused`` on ``other``'s ticks, and only on the joint-frames ``other`` estimates."""
+    from skelfuse.sync import match_frames, take_frames
+
+    index = match_frames(fused.timestamps, other.timestamps)
+    positions = take_frames(fused.positions, index)
+    positions[~np.isfinite(other.positions)] = np.nan
+    return PoseSequence(other.timestamps, positions, fused.person_ids, fused.skeleton)
+
+
+def one(clip: str, rig: str, seed: int, rules: bool) -> dict:
+    recording = simulate(clip, rig, "kinect2", seed).recording
+    truth = recording.truth
+    fused = fuse_recording(recording)
+    result = evaluate(fused, truth)
+    base = {k: evaluate(v, truth) for k, v in baselines(recording).items()}
+    weighted = baselines(recording)["confidence-weighted average"]
+    base["Holt"] = evaluate(smooth_pose_sequence(weighted, "holt"), truth)
+    base["One Euro"] = evaluate(smooth_pose_sequence(weighted, "one-euro"), truth)
+    thesis = FusionConfig().with_changes(rule={"rule": "best-camera"})
+    base["thesis Kalman best-camera"] = evaluate(fuse_recording(recording, config=thesis), truth)
+    best_name = next(k for k in base if k.startswith("best camera"))
+    best = base[best_name]
+    same = evaluate(on_frames_of(fused, baselines(recording)[best_name]), truth)
+    row = {
+        "best": result.mpjpe_mm / best.mpjpe_mm,
+        "best_same": same.mpjpe_mm / best.mpjpe_mm,
+        "fused_mm": result.mpjpe_mm,
+        "best_mm": best.mpjpe_mm,
+        "jitter": result.jitter_m_s2 / result.jitter_truth_m_s2,
+        "lag": result.lag_ms,
+        "coverage": result.coverage / max(base["naive average"].coverage, 1e-9),
+        "lr": evaluate(after(fused, 1.0), truth).left_right_error_rate,
+    }
+    for name in ("naive average", "confidence-weighted average", "winner-takes-all", "Holt",
+                 "One Euro", "thesis Kalman best-camera"):
+        row[name] = result.mpjpe_mm / base[name].mpjpe_mm
+    if rules:
+        for rule in RULES:
+            config = FusionConfig().with_changes(rule={"rule": rule})
+            row[f"rule {rule}"] = evaluate(fuse_recording(recording, config=config),
+                                           truth).mpjpe_mm
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--split", choices=("tune", "held-out"), default="held-out")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    rows = {rig: [one(c, rig, s, True) for c in clips(args.split) for s in range(args.seeds)]
+            for rig in RIGS}
+    names = [c.split("/")[-1] for c in clips(args.split)]
+    print(f"fusion accuracy, {args.split} clips ({', '.join(names)}), {args.seeds} seeds, "
+          f"Kinect v2, {time.strftime('%Y-%m-%d')}")
+    print("medians over clips and seeds; MPJPE ratios are fused / baseline (below 1: fusion "
+          "wins)")
+    columns = [("best", "÷best cam"), ("best_same", "÷best,same"), ("naive average", "÷naive"),
+               ("confidence-weighted average", "÷weighted"), ("winner-takes-all", "÷WTA"),
+               ("Holt", "÷Holt"), ("One Euro", "÷1€"), ("thesis Kalman best-camera", "÷thesis"),
+               ("fused_mm", "fused mm"), ("best_mm", "best mm"), ("jitter", "jit÷truth"),
+               ("lag", "lag ms"), ("coverage", "coverage"), ("lr", "L/R>1s")]
+    print(f"  {'rig':14s}" + "".join(f"{label:>10s}" for _, label in columns))
+    for rig, items in rows.items():
+        values = [np.median([r[key] for r in items]) for key, _ in columns]
+        print(f"  {rig:14s}" + "".join(f"{v:10.2f}" for v in values))
+    print("update rules, MPJPE mm (median over every rig, clip and seed):")
+    everything = [r for items in rows.values() for r in items]
+    for rule in RULES:
+        print(f"  {rule:22s} {np.median([r[f'rule {rule}'] for r in everything]):7.1f}")
+    print(f"({time.perf_counter() - started:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
