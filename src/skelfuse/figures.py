@@ -108,9 +108,12 @@ def _style(ax) -> None:
 
 def _legend(ax, n_entries: int) -> None:
     """One legend above the plots, under the title, so it never hides data."""
-    # an axes legend, not a figure one: constrained layout stacks it under the suptitle
-    # up to three in a row; four go two by two rather than three over one
-    ncols = n_entries if n_entries <= 3 else min(3, (n_entries + 1) // 2)
+    # an axes legend, not a figure one: constrained layout stacks it under the suptitle;
+    # long labels (over 30 characters) go two to a row so the legend fits the figure
+    labels = ax.get_legend_handles_labels()[1]
+    widest = max((len(label) for label in labels), default=0)
+    most = 2 if widest > 30 else 3
+    ncols = n_entries if n_entries <= most else min(most, (n_entries + 1) // 2)
     ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.01), ncols=ncols,
               fontsize=_LEGEND_PT, frameon=False, borderaxespad=0.0)
 
