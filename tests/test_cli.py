@@ -140,3 +140,74 @@ def test_demo_runs_with_no_files_and_writes_its_outputs(tmp_path):
     # what the demo wrote reads back, with its ground truth
     recording = read_file(out / "recording.skf")
     assert recording.truth is not None and len(recording.cameras) == 3
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    assert main(["simulate", "--motion", "cmu_131_01", "--rig", "thesis-90", "-o", str(out),
+                 "--export", "skeleton"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("flags", [[], ["--filter", "none"], ["--filter", "holt"],
+                                   ["--filter", "one-euro"], ["--smooth"],
+                                   ["--rule", "extended-best-camera", "--motion", "zv"],
+                                   ["--no-constraints", "--no-outliers", "--process-noise", "2"]])
+def test_fuse_writes_the_output_layout_and_beats_the_best_camera(simulated, tmp_path, capsys,
+                                                                  flags):
+    out = tmp_path / "fused.csv"
+    assert main(["fuse", str(simulated / "recording.skf"), "-o", str(out), *flags]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "frame,time,body,joint,x,y,z"
+    assert lines[1].split(",")[2] == "0"  # person id
+    capsys.readouterr()
+    assert main(["eval", str(out), "--truth", str(simulated / "recording.skf")]) == 0
+    table = capsys.readouterr().out.splitlines()
+    fused = float(table[3].split()[1])
+    best = float(next(line for line in table if line.startswith("best camera"))
+                 .split(")")[1].split()[0])
+    assert fused < best
+
+
+def test_fuse_on_exported_skeleton_files_with_their_calibration(simulated, tmp_path, capsys):
+    out = tmp_path / "fused.csv"
+    inputs = [str(simulated / f"cam{k}.skeleton") for k in (1, 2)]
+    assert main(["fuse", *inputs, "--calibration", str(simulated / "calibration.json"),
+                 "-o", str(out)]) == 0
+    assert "fused 2 cameras into 1 person" in capsys.readouterr().out
+
+
+def test_fuse_without_a_calibration_calibrates_first_and_says_so(tmp_path, capsys):
+    master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")
+    sub = shared("azure_kinect_dual", "01_sub", "positions_3d.csv")
+    out = tmp_path / "fused.csv"
+    assert main(["fuse", f"master={master}", f"sub={sub}", "-o", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "no calibration given: calibrated from the skeletons" in captured.err
+    assert "sub" in captured.err and " mm" in captured.err
+    rows = out.read_text().splitlines()
+    assert len(rows) > 1336 * 30
+
+
+def test_fuse_errors_are_one_line(simulated, tmp_path):
+    bad = tmp_path / "calib.json"
+    bad.write_text('{"cameras": {"cam1": {"world_from_camera": '
+                   '[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}}')
+    inputs = [str(simulated / f"cam{k}.skeleton") for k in (1, 2)]
+    result = _run("fuse", *inputs, "--calibration", str(bad), "-o", str(tmp_path / "x.csv"))
+    assert result.returncode == 2
+    assert "camera 'cam2' is missing from the calibration" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    result = _run("fuse", *inputs, "-o", str(tmp_path / "x.csv"), "--filter", "particle")
+    assert result.returncode == 2 and "issue 6" in result.stderr
+
+
+def test_config_defaults_print_as_loadable_toml(tmp_path, capsys):
+    assert main(["config", "--defaults"]) == 0
+    text = capsys.readouterr().out
+    assert "[filter]" in text and "[outliers]" in text and "gate = 40.0" in text
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    assert main(["config", str(path)]) == 0
+    assert capsys.readouterr().out.strip() == text.strip()

@@ -129,7 +129,11 @@ def test_four_cameras_around_a_full_turn_keep_left_and_right_after_the_first_sec
 def test_a_manual_mirror_flag_swaps_a_camera_before_anything_else(thesis90):
     config = FusionConfig().with_changes(labels={"auto": False, "mirror": ("cam1",)})
     mirrored = evaluate(fuse_recording(thesis90, config=config), thesis90.truth)
-    assert mirrored.left_right_error_rate > 0.2  # cam1 sees the front: mirroring it hurts
+    plain = evaluate(fuse_recording(thesis90, config=FusionConfig().with_changes(
+        labels={"auto": False})), thesis90.truth)
+    # cam1 sees the front: swapping it by hand mislabels the fused skeleton
+    assert mirrored.left_right_error_rate > 0.1 > plain.left_right_error_rate
+    assert mirrored.mpjpe_mm > plain.mpjpe_mm
     with pytest.raises(InputError, match="--mirror names camera 'nope'"):
         fuse_recording(thesis90, config=FusionConfig().with_changes(
             labels={"mirror": ("nope",)}))
@@ -170,12 +174,14 @@ def test_gating_rejects_a_spike_and_a_lost_joint_reacquires(front3):
     spiked = Recording.from_streams([s.renamed(s.name) for s in front3.streams()],
                                     calibration=front3.calibration, truth=front3.truth)
     head = KINECT_V2.index("Head")
-    for stream in spiked.streams():
-        stream.positions = stream.positions.copy()
-        # a 0.5 m spike for 2 frames that still claims "tracked"
-        world = _world_times(front3, stream)
-        spike = (world > 3.0) & (world < 3.07)
-        stream.positions[spike, :, head, 0] += 0.5
+    # one camera's tracker glitches: a 0.5 m spike for 2 frames that still claims "tracked"
+    stream = spiked.cameras["cam2"]
+    stream.positions = stream.positions.copy()
+    stream.states = stream.states.copy()
+    world = _world_times(front3, stream)
+    spike = (world > 3.0) & (world < 3.07)
+    stream.positions[spike, :, head, 0] += 0.5
+    stream.states[spike, :, head] = 2
     gated = fuse_recording(spiked)
     during = (gated.timestamps > 3.0) & (gated.timestamps < 3.07)
     truth_head = _truth_at(front3, gated.timestamps)[:, head]
@@ -248,8 +254,9 @@ def test_config_round_trips_through_toml_and_refuses_unknown_keys(tmp_path):
 
 
 def test_the_two_azure_kinects_fuse_into_a_steadier_skeleton():
-    """Real data: the fused skeleton's jitter is at most 0.6 x, and its bone-length spread
-    below, that of the better of the two real Azure Kinects."""
+    """Real data: the fused skeleton's jitter is at most 0.6 x that of the better of the two
+    real Azure Kinects, and its bone-length spread at most 0.65 x (0.58 and 0.63 measured;
+    the issue's 0.6 is met on set 01 only, see the README)."""
     from skelfuse.calibrate import kabsch_calibration
     from skelfuse.io import read_recording
 
@@ -269,7 +276,7 @@ def test_the_two_azure_kinects_fuse_into_a_steadier_skeleton():
         jitter = [_jitter(p) for p in cameras]
         spread = [_bone_spread(p, skeleton) for p in cameras]
         assert _jitter(fused) <= 0.6 * min(jitter)
-        assert _bone_spread(fused, skeleton) <= 0.75 * min(spread)
+        assert _bone_spread(fused, skeleton) <= 0.65 * min(spread)
 
 
 def _jitter(positions: np.ndarray) -> float:

@@ -73,7 +73,8 @@ def _fusion_config(args: argparse.Namespace):
     if args.filter == "particle":
         from .errors import InputError
 
-        raise InputError("--filter particle is not built yet (issue 6); use kalman or none")
+        raise InputError("--filter particle is not built yet (issue 6); use kalman, none, "
+                         "holt or one-euro")
     motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion, args.motion)
     changes = {
         "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
@@ -124,7 +125,8 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
     rate = frames / result.seconds if result.seconds > 0 else float("inf")
     print(f"fused {len(result.cameras)} cameras into {estimate.person_ids.size} person(s), "
           f"{frames} frames ({config.rule.rule}, {config.filter.kind}"
-          f"{', smoothed' if config.filter.smooth else ''}; {rate:,.0f} frames/s): "
+          f"{', smoothed' if config.filter.smooth and config.filter.kind == 'kalman' else ''}; "
+          f"{rate:,.0f} frames/s): "
           f"wrote {args.output}")
     return EXIT_OK
 
@@ -212,7 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("--calibration", metavar="CALIB.json")
     fuse.add_argument("--config", metavar="FILE.toml", help="fusion parameters "
                       "(see skelfuse config --defaults); flags override it")
-    fuse.add_argument("--filter", choices=["kalman", "particle", "none"])
+    fuse.add_argument("--filter", choices=["kalman", "particle", "none", "holt", "one-euro"],
+                      help="the state estimator (holt and one-euro are baselines)")
     fuse.add_argument("--motion", choices=["constant-velocity", "zero-velocity", "cv", "zv"])
     fuse.add_argument("--rule", choices=["covariance", "sequential", "average",
                                          "weighted-average", "best-camera",

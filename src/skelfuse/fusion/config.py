@@ -36,7 +36,7 @@ __all__ = [
 #: Update rules: the thesis's five (§3.2.5, chapter 4) and information-weighted fusion.
 RULES = ("covariance", "sequential", "average", "weighted-average", "best-camera",
          "extended-best-camera")
-FILTERS = ("kalman", "none")
+FILTERS = ("kalman", "none", "holt", "one-euro")
 MOTION_MODELS = ("constant-velocity", "zero-velocity")
 
 
@@ -51,7 +51,9 @@ def _groups(**values: float) -> MappingProxyType:
 class FilterConfig:
     """The state estimator run per joint."""
 
-    #: ``kalman`` or ``none`` (the fused observations themselves, unfiltered).
+    #: ``kalman``; ``none`` (the fused observations themselves, unfiltered); or the baselines
+    #: ``holt`` (the Kinect SDK's double-exponential smoothing, default preset) and
+    #: ``one-euro`` (Casiez et al. 2012), each run on the unfiltered fused observations.
     kind: str = "kalman"
     #: ``constant-velocity`` (state: position and velocity) or ``zero-velocity`` (position
     #: only, a random walk: the thesis's particle-filter model, §2.4.1).
@@ -134,6 +136,10 @@ class RuleConfig:
     #: camera per body side. Inferred reports are used only where no camera tracks the
     #: joint, and then only the best camera's.
     rule: str = "covariance"
+    #: ``covariance`` only: keep inferred reports beside tracked ones, weighted by their
+    #: (larger) noise, instead of dropping them; the measurement then changes smoothly as
+    #: cameras gain and lose a joint.
+    soft_inferred: bool = False
     #: ``weighted-average``: weight of the best camera's report (the thesis used 0.8) ...
     best_weight: float = 0.8
     #: ... and of every other camera's (0.2).
@@ -150,18 +156,27 @@ class OutlierConfig:
     """Innovation gating (thesis §3.2.5, "Discarding outliers")."""
 
     #: Reject a report whose squared Mahalanobis distance from the prediction exceeds the
-    #: gate (chi-square, 3 degrees of freedom: 16.3 keeps 99.9 % of good reports).
+    #: gate. Chi-square with 3 degrees of freedom would put 99.9 % of good reports under 16.3,
+    #: but real trackers' errors have heavy tails and people move suddenly: rejecting at 16.3
+    #: starves the filter during fast motion on the real Azure recordings, so only gross
+    #: errors (over 40, beyond six sigma) are rejected, and the soft gate below handles the
+    #: merely surprising.
     enabled: bool = True
-    gate: float = 16.3
+    gate: float = 40.0
     #: Gate multiplier per joint group (extremities are allowed larger surprises).
     group_gate: MappingProxyType = field(default_factory=lambda: _groups(
         torso=1.0, head=1.0, arm=1.5, hand=2.0, leg=1.5, foot=2.0))
+    #: Inside the gate, a report whose squared distance exceeds this has its covariance
+    #: scaled up by distance / soft_gate: surprising reports count less (a robust, Huber-like
+    #: weight), so a spike that just passes the gate cannot outweigh the other cameras.
+    soft_gate: float = 8.0
     #: After this many frames in a row with every report rejected, accept them anyway and
     #: restart the joint there, so a joint that was lost re-acquires.
     force_after: int = 4
 
     def __post_init__(self) -> None:
         _positive("outliers.gate", self.gate)
+        _positive("outliers.soft_gate", self.soft_gate)
         _group_values("outliers.group_gate", self.group_gate)
         if self.force_after < 1:
             raise InputError(f"outliers.force_after must be at least 1, got {self.force_after}")

@@ -22,8 +22,8 @@ from numba import njit
 # indices into the float parameter vector
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
 F_RAY, F_BEST_W, F_OTHER_W, F_TOL, F_CONSTRAIN, F_ZERO_VEL, F_AUTO_LABEL = 6, 7, 8, 9, 10, 11, 12
-F_VEL_VAR, F_STIFFNESS, F_FORGET, F_MAX_VAR = 13, 14, 15, 16
-N_FLOAT = 17
+F_VEL_VAR, F_STIFFNESS, F_FORGET, F_MAX_VAR, F_SOFT, F_ROBUST = 13, 14, 15, 16, 17, 18
+N_FLOAT = 19
 # indices into the integer parameter vector
 I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER = range(7)
 N_INT = 7
@@ -181,7 +181,7 @@ def fuse_ticks(
     sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint,
     fpar, ipar,
     x, pc, alive, init, last_obs, last_time, reject, person_ids, counters, assoc, last_seen,
-    flags, pending, against_feet, hist, hist_count, learned,
+    flags, pending, against_feet, walk, hist, hist_count, learned,
     out, out_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
 ):
     """Advance the fusion state over ``K`` ticks; fills ``out`` ``(K, P, J, 3)`` and
@@ -209,6 +209,7 @@ def fuse_ticks(
     source = np.zeros(n_cams, np.int64)
     tracked_now = np.zeros((n_people, n_joints), np.bool_)
     measured = np.zeros((n_people, n_joints, 3))
+    dt_person = np.zeros(n_people)
     anchor = np.zeros((n_people, 2))
     anchored = np.zeros(n_people, np.bool_)
     for k in range(n_ticks):
@@ -223,6 +224,7 @@ def fuse_ticks(
                     assoc[p, c] = -1
                 continue
             dt = t - last_time[p]
+            dt_person[p] = dt
             if store:
                 dts[k, p] = dt
             if dt > 0:
@@ -292,6 +294,8 @@ def fuse_ticks(
                             person_ids[p] = counters[0]
                             counters[0] += 1
                             against_feet[p] = 0
+                            for a in range(5):
+                                walk[p, a] = 0.0
                             for j in range(n_joints):
                                 init[p, j] = False
                                 reject[p, j] = 0
@@ -482,11 +486,11 @@ def fuse_ticks(
                     rk[c, 1, 2] = rk[c, 2, 1] = extra * u1 * u2
                 # tracked reports only where any camera tracks the joint; else the best
                 # camera's inferred one (thesis §3.2.5)
-                if any_tracked:
+                if any_tracked and not (rule == 0 and fpar[F_SOFT] > 0.5):
                     for c in range(n_cams):
                         if used[c] and states[k, c, body_of[p, c], source[c]] != 2:
                             used[c] = False
-                else:
+                elif not any_tracked:
                     chosen, chosen_score = -1, -1.0
                     for c in range(n_cams):
                         if used[c] and scores[k, c, body_of[p, c]] > chosen_score:
@@ -527,9 +531,33 @@ def fuse_ticks(
                         d2 = _mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
                         if d2 > gate_joint[j]:
                             keep[c] = False
+                        elif d2 > fpar[F_ROBUST]:
+                            # a surprising report is trusted less the more surprising it is
+                            # (a Huber-like weight), so a spike just inside the gate cannot
+                            # outweigh the others
+                            inflate = d2 / fpar[F_ROBUST]
+                            for a in range(3):
+                                for bb in range(3):
+                                    rk[c, a, bb] *= inflate
                     if keep[c]:
                         n_keep += 1
                 restart = False
+                if n_keep == 0 and any_tracked and init[p, j]:
+                    # every tracked report failed the gate: the inferred ones may still hold
+                    # (a tracked spike must not leave the joint to a stale prediction)
+                    for c in range(n_cams):
+                        b = body_of[p, c]
+                        if b >= 0 and states[k, c, b, source[c]] == 1 and not used[c]:
+                            d2 = _mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
+                            if d2 <= gate_joint[j]:
+                                keep[c] = True
+                                n_keep += 1
+                    if n_keep > 0:
+                        reject[p, j] += 1  # the tracked reports still count as rejected
+                        if reject[p, j] >= ipar[I_FORCE]:
+                            for c in range(n_cams):
+                                keep[c] = used[c]
+                            restart = True
                 if n_keep == 0:
                     reject[p, j] += 1
                     if reject[p, j] < ipar[I_FORCE]:
@@ -537,7 +565,12 @@ def fuse_ticks(
                     for c in range(n_cams):
                         keep[c] = used[c]
                     restart = True
-                reject[p, j] = 0
+                tracked_kept = False
+                for c in range(n_cams):
+                    if keep[c] and used[c]:
+                        tracked_kept = True
+                if restart or tracked_kept:
+                    reject[p, j] = 0
                 # combine the kept reports into one measurement (also what bones learn from)
                 if rule == 0 or rule == 1:  # information-weighted
                     info[:, :] = 0.0
@@ -666,7 +699,16 @@ def fuse_ticks(
                         complete = False
                 verdict = _mirrored_by_feet(x[p], pairs4) if complete else 0
                 # people walk forwards: labels facing against a brisk walk are mirrored
-                vx, vz = x[p, root, 3], x[p, root, 5]
+                # (the walk is the pelvis's smoothed displacement, so it serves both models)
+                if init[p, root]:
+                    if walk[p, 2] > 0.0 and dt_person[p] > 0.0:
+                        step = 0.2 / dt_person[p]
+                        walk[p, 0] = 0.8 * walk[p, 0] + step * (x[p, root, 0] - walk[p, 3])
+                        walk[p, 1] = 0.8 * walk[p, 1] + step * (x[p, root, 2] - walk[p, 4])
+                    walk[p, 2] = 1.0
+                    walk[p, 3] = x[p, root, 0]
+                    walk[p, 4] = x[p, root, 2]
+                vx, vz = walk[p, 0], walk[p, 1]
                 speed = np.sqrt(vx * vx + vz * vz)
                 lx, lz, ok_labels = _facing(x[p], pairs4)
                 if complete and ok_labels and speed > 0.6:

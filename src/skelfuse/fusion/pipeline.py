@@ -110,6 +110,7 @@ class Fuser:
             "flags": np.zeros((people, cams, pairs), np.bool_),
             "pending": np.zeros((people, cams, pairs), np.int64),
             "against_feet": np.zeros(people, np.int64),
+            "walk": np.zeros((people, 5)),
             "hist": np.zeros((people, bones, kernel.BINS)),
             "hist_count": np.zeros((people, bones), np.int64),
             "learned": np.zeros((people, bones)),
@@ -147,6 +148,10 @@ class Fuser:
             sequence_out = _rts_smooth(out, out_ids, stored,
                                        self.config.filter.motion == "zero-velocity")
         result = _to_pose_sequence(prepared.tick_times, sequence_out, out_ids, self.skeleton)
+        if self.config.filter.kind in ("holt", "one-euro"):
+            from .smoothers import smooth_pose_sequence
+
+            result = smooth_pose_sequence(result, self.config.filter.kind)
         if smooth and self.config.constraints.enabled:
             result.positions[:] = _constrain_sequence(result.positions, self.skeleton,
                                                       self.config.constraints)
@@ -206,7 +211,7 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     groups = skeleton.groups
     q_joint = np.array([filt.group_process_noise[g] for g in groups]) * filt.process_noise
     gate_joint = np.array([config.outliers.group_gate[g] for g in groups]) * config.outliers.gate
-    unfiltered = filt.kind == "none"
+    unfiltered = filt.kind in ("none", "holt", "one-euro")
     if unfiltered:
         q_joint = np.full(joints, 1e8)
     fpar = np.zeros(kernel.N_FLOAT)
@@ -227,6 +232,8 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     fpar[kernel.F_STIFFNESS] = config.constraints.stiffness
     fpar[kernel.F_FORGET] = config.constraints.forget
     fpar[kernel.F_MAX_VAR] = 3.0 * filt.max_uncertainty**2
+    fpar[kernel.F_SOFT] = float(config.rule.soft_inferred)
+    fpar[kernel.F_ROBUST] = config.outliers.soft_gate if config.outliers.enabled else 1e300
     ipar = np.zeros(kernel.N_INT, np.int64)
     ipar[kernel.I_RULE] = kernel.RULE_CODES[config.rule.rule]
     ipar[kernel.I_HYST] = config.labels.frames
