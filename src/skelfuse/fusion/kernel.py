@@ -19,6 +19,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .facing import label_facing, mirrored_by_feet
+from .kalman import inverse3, mahalanobis2, predict, update
+
 # indices into the float parameter vector
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
 F_RAY, F_BEST_W, F_OTHER_W, F_TOL, F_CONSTRAIN, F_ZERO_VEL, F_AUTO_LABEL = 6, 7, 8, 9, 10, 11, 12
@@ -37,142 +40,15 @@ BINS = 600
 
 
 @njit(cache=True)
-def _inv3(a, out):
-    """Inverse of a 3×3 matrix into ``out``; returns False when singular."""
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-    if abs(det) < 1e-300:
-        return False
-    inv = 1.0 / det
-    out[0, 0] = c00 * inv
-    out[1, 0] = c01 * inv
-    out[2, 0] = c02 * inv
-    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
-    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
-    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
-    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
-    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
-    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
-    return True
-
-
-@njit(cache=True)
-def _predict(x, p, dt, q, zero_velocity):
-    """Advance one joint's state ``x`` (6,) and covariance ``p`` (6, 6) by ``dt`` seconds."""
-    if zero_velocity:
-        for i in range(3):
-            x[3 + i] = 0.0
-            p[i, i] += q * dt
-        return
-    # x = F x with F = [[I, dt I], [0, I]]
-    for i in range(3):
-        x[i] += dt * x[3 + i]
-    # P = F P F^T, block-wise
-    for i in range(3):
-        for j in range(6):
-            p[i, j] += dt * p[3 + i, j]
-    for i in range(6):
-        for j in range(3):
-            p[i, j] += dt * p[i, 3 + j]
-    q11, q12, q22 = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
-    for i in range(3):
-        p[i, i] += q11
-        p[i, 3 + i] += q12
-        p[3 + i, i] += q12
-        p[3 + i, 3 + i] += q22
-
-
-@njit(cache=True)
-def _update(x, p, z, r, work3, inv3, gain):
-    """Kalman update of one joint with a position measurement ``z`` (3,), covariance ``r``."""
-    for i in range(3):
-        for j in range(3):
-            work3[i, j] = p[i, j] + r[i, j]
-    if not _inv3(work3, inv3):
-        return
-    for i in range(6):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s += p[i, k] * inv3[k, j]
-            gain[i, j] = s
-    nu0, nu1, nu2 = z[0] - x[0], z[1] - x[1], z[2] - x[2]
-    for i in range(6):
-        x[i] += gain[i, 0] * nu0 + gain[i, 1] * nu1 + gain[i, 2] * nu2
-    # P = P - K P[:3, :]
-    old = p[:3, :].copy()
-    for i in range(6):
-        for j in range(6):
-            p[i, j] -= gain[i, 0] * old[0, j] + gain[i, 1] * old[1, j] + gain[i, 2] * old[2, j]
-    for i in range(6):
-        for j in range(i + 1, 6):
-            m = 0.5 * (p[i, j] + p[j, i])
-            p[i, j] = m
-            p[j, i] = m
-
-
-@njit(cache=True)
-def _mahalanobis2(x, p, z, r, work3, inv3):
-    for i in range(3):
-        for j in range(3):
-            work3[i, j] = p[i, j] + r[i, j]
-    if not _inv3(work3, inv3):
-        return 1e300
-    d = 0.0
-    for i in range(3):
-        for j in range(3):
-            d += (z[i] - x[i]) * inv3[i, j] * (z[j] - x[j])
-    return d
-
-
-@njit(cache=True)
-def _facing(x, pairs4):
-    """Horizontal unit vector the person faces, from the estimate's hips and shoulders."""
-    hl, hr, sl, sr = pairs4[0], pairs4[1], pairs4[2], pairs4[3]
-    vx = (x[hr, 0] - x[hl, 0]) + (x[sr, 0] - x[sl, 0])
-    vz = (x[hr, 2] - x[hl, 2]) + (x[sr, 2] - x[sl, 2])
-    # facing = up × (right - left), horizontal part
-    fx, fz = vz, -vx
-    norm = np.sqrt(fx * fx + fz * fz)
-    if not norm > 1e-9:
-        return 0.0, 0.0, False
-    return fx / norm, fz / norm, True
-
-
-@njit(cache=True)
-def _feet_facing(points, pairs4):
-    """Horizontal unit vector the toes point along (ankle to foot), whatever the labels say:
-    a mirrored skeleton swaps which foot is called left, not where the toes point. Only
-    trusted when both feet lie flat enough to point (5 cm horizontally) and agree."""
-    ax = points[pairs4[5], 0] - points[pairs4[4], 0]
-    az = points[pairs4[5], 2] - points[pairs4[4], 2]
-    bx = points[pairs4[7], 0] - points[pairs4[6], 0]
-    bz = points[pairs4[7], 2] - points[pairs4[6], 2]
-    na, nb = np.sqrt(ax * ax + az * az), np.sqrt(bx * bx + bz * bz)
-    if not (na > 0.05 and nb > 0.05):
-        return 0.0, 0.0, False
-    if (ax * bx + az * bz) / (na * nb) < 0.5:
-        return 0.0, 0.0, False
-    fx, fz = ax / na + bx / nb, az / na + bz / nb
-    norm = np.sqrt(fx * fx + fz * fz)
-    return fx / norm, fz / norm, True
-
-
-@njit(cache=True)
-def _mirrored_by_feet(points, pairs4):
-    """+1 when the labels face against the toes (mirrored), -1 when with them, 0 unknown."""
-    lx, lz, ok_labels = _facing(points, pairs4)
-    fx, fz, ok_feet = _feet_facing(points, pairs4)
-    if not (ok_labels and ok_feet):
-        return 0
-    cosine = lx * fx + lz * fz
-    if cosine < -0.5:
-        return 1
-    if cosine > 0.5:
-        return -1
-    return 0
+def _keep_best_scored(used, scores_k, body_of_p):
+    """Keep only the used camera whose body scores highest (tracks the most joints)."""
+    chosen, chosen_score = -1, -1.0
+    for c in range(used.shape[0]):
+        if used[c] and scores_k[c, body_of_p[c]] > chosen_score:
+            chosen_score = scores_k[c, body_of_p[c]]
+            chosen = c
+    for c in range(used.shape[0]):
+        used[c] = c == chosen
 
 
 @njit(cache=True)
@@ -230,7 +106,7 @@ def fuse_ticks(
             if dt > 0:
                 for j in range(n_joints):
                     if init[p, j]:
-                        _predict(x[p, j], pc[p, j], dt, q_joint[j], zero_velocity)
+                        predict(x[p, j], pc[p, j], dt, q_joint[j], zero_velocity)
                 last_time[p] = t
             if store:
                 xs_p[k, p] = x[p]
@@ -277,7 +153,7 @@ def fuse_ticks(
                     if chosen >= 0:
                         assoc[chosen, c] = body
                         # a camera behind the person is expected to see it mirrored
-                        fx, fz, ok = _facing(x[chosen], pairs4)
+                        fx, fz, ok = label_facing(x[chosen], pairs4)
                         behind = False
                         if ok:
                             vx = cam_pos[c, 0] - x[chosen, root, 0]
@@ -336,7 +212,7 @@ def fuse_ticks(
                 if b >= 0 and scores[k, c, b] > best_score:
                     best_score = scores[k, c, b]
                     best_cam = c
-            fx, fz, have_facing = _facing(x[p], pairs4)
+            fx, fz, have_facing = label_facing(x[p], pairs4)
             if not (init[p, pairs4[0]] and init[p, pairs4[1]] and init[p, pairs4[2]]
                     and init[p, pairs4[3]]):
                 have_facing = False
@@ -357,7 +233,7 @@ def fuse_ticks(
                         b = body_of[p, c]
                         if b < 0:
                             continue
-                        verdict = _mirrored_by_feet(obs[k, c, b], pairs4)
+                        verdict = mirrored_by_feet(obs[k, c, b], pairs4)
                         score = scores[k, c, b] + (1.0 if verdict < 0 else 0.0)
                         if score > reference_score:
                             reference, reference_score = c, score
@@ -491,13 +367,7 @@ def fuse_ticks(
                         if used[c] and states[k, c, body_of[p, c], source[c]] != 2:
                             used[c] = False
                 elif not any_tracked:
-                    chosen, chosen_score = -1, -1.0
-                    for c in range(n_cams):
-                        if used[c] and scores[k, c, body_of[p, c]] > chosen_score:
-                            chosen_score = scores[k, c, body_of[p, c]]
-                            chosen = c
-                    for c in range(n_cams):
-                        used[c] = c == chosen
+                    _keep_best_scored(used, scores[k], body_of[p])
                 # the rule picks which reports count
                 if rule == 4 or rule == 5:
                     want = best_cam
@@ -510,13 +380,7 @@ def fuse_ticks(
                         for c in range(n_cams):
                             used[c] = c == want
                     else:
-                        chosen, chosen_score = -1, -1.0
-                        for c in range(n_cams):
-                            if used[c] and scores[k, c, body_of[p, c]] > chosen_score:
-                                chosen_score = scores[k, c, body_of[p, c]]
-                                chosen = c
-                        for c in range(n_cams):
-                            used[c] = c == chosen
+                        _keep_best_scored(used, scores[k], body_of[p])
                 n_used = 0
                 for c in range(n_cams):
                     if used[c]:
@@ -528,7 +392,7 @@ def fuse_ticks(
                 for c in range(n_cams):
                     keep[c] = used[c]
                     if used[c] and init[p, j] and fpar[F_GATE_ON] > 0.5:
-                        d2 = _mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
+                        d2 = mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
                         if d2 > gate_joint[j]:
                             keep[c] = False
                         elif d2 > fpar[F_ROBUST]:
@@ -548,7 +412,7 @@ def fuse_ticks(
                     for c in range(n_cams):
                         b = body_of[p, c]
                         if b >= 0 and states[k, c, b, source[c]] == 1 and not used[c]:
-                            d2 = _mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
+                            d2 = mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
                             if d2 <= gate_joint[j]:
                                 keep[c] = True
                                 n_keep += 1
@@ -577,12 +441,12 @@ def fuse_ticks(
                     info_z[:] = 0.0
                     for c in range(n_cams):
                         if keep[c]:
-                            _inv3(rk[c], inv3)
+                            inverse3(rk[c], inv3)
                             for a in range(3):
                                 for bb in range(3):
                                     info[a, bb] += inv3[a, bb]
                                     info_z[a] += inv3[a, bb] * zk[c, bb]
-                    _inv3(info, r)
+                    inverse3(info, r)
                     for a in range(3):
                         z[a] = r[a, 0] * info_z[0] + r[a, 1] * info_z[1] + r[a, 2] * info_z[2]
                 else:
@@ -621,9 +485,9 @@ def fuse_ticks(
                 elif rule == 1:  # sequential: one update per camera
                     for c in range(n_cams):
                         if keep[c]:
-                            _update(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3, gain)
+                            update(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3, gain)
                 else:
-                    _update(x[p, j], pc[p, j], z, r, work3, inv3, gain)
+                    update(x[p, j], pc[p, j], z, r, work3, inv3, gain)
                 last_obs[p, j] = t
                 if any_tracked:
                     tracked_now[p, j] = True
@@ -697,7 +561,7 @@ def fuse_ticks(
                 for i in range(8):
                     if not init[p, pairs4[i]]:
                         complete = False
-                verdict = _mirrored_by_feet(x[p], pairs4) if complete else 0
+                verdict = mirrored_by_feet(x[p], pairs4) if complete else 0
                 # people walk forwards: labels facing against a brisk walk are mirrored
                 # (the walk is the pelvis's smoothed displacement, so it serves both models)
                 if init[p, root]:
@@ -710,7 +574,7 @@ def fuse_ticks(
                     walk[p, 4] = x[p, root, 2]
                 vx, vz = walk[p, 0], walk[p, 1]
                 speed = np.sqrt(vx * vx + vz * vz)
-                lx, lz, ok_labels = _facing(x[p], pairs4)
+                lx, lz, ok_labels = label_facing(x[p], pairs4)
                 if complete and ok_labels and speed > 0.6:
                     cosine = (lx * vx + lz * vz) / speed
                     if cosine < -0.7:

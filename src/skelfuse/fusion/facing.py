@@ -1,0 +1,62 @@
+"""Which way a person faces, from an estimate or one camera's report (numba).
+
+Two cues that do not depend on the left/right labels settle whether the labels are mirrored:
+the toes point where a person faces, and people walk forwards. The labels themselves give a
+facing too: ``up × (right − left)`` of the hips and shoulders. ``pairs4`` holds the indices of
+HipLeft, HipRight, ShoulderLeft, ShoulderRight, AnkleLeft, FootLeft, AnkleRight, FootRight.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["label_facing", "mirrored_by_feet", "toe_facing"]
+
+
+@njit(cache=True)
+def label_facing(x, pairs4):
+    """Horizontal unit vector the person faces, from the estimate's hips and shoulders."""
+    hl, hr, sl, sr = pairs4[0], pairs4[1], pairs4[2], pairs4[3]
+    vx = (x[hr, 0] - x[hl, 0]) + (x[sr, 0] - x[sl, 0])
+    vz = (x[hr, 2] - x[hl, 2]) + (x[sr, 2] - x[sl, 2])
+    # facing = up × (right - left), horizontal part
+    fx, fz = vz, -vx
+    norm = np.sqrt(fx * fx + fz * fz)
+    if not norm > 1e-9:
+        return 0.0, 0.0, False
+    return fx / norm, fz / norm, True
+
+
+@njit(cache=True)
+def toe_facing(points, pairs4):
+    """Horizontal unit vector the toes point along (ankle to foot), whatever the labels say:
+    a mirrored skeleton swaps which foot is called left, not where the toes point. Only
+    trusted when both feet lie flat enough to point (5 cm horizontally) and agree."""
+    ax = points[pairs4[5], 0] - points[pairs4[4], 0]
+    az = points[pairs4[5], 2] - points[pairs4[4], 2]
+    bx = points[pairs4[7], 0] - points[pairs4[6], 0]
+    bz = points[pairs4[7], 2] - points[pairs4[6], 2]
+    na, nb = np.sqrt(ax * ax + az * az), np.sqrt(bx * bx + bz * bz)
+    if not (na > 0.05 and nb > 0.05):
+        return 0.0, 0.0, False
+    if (ax * bx + az * bz) / (na * nb) < 0.5:
+        return 0.0, 0.0, False
+    fx, fz = ax / na + bx / nb, az / na + bz / nb
+    norm = np.sqrt(fx * fx + fz * fz)
+    return fx / norm, fz / norm, True
+
+
+@njit(cache=True)
+def mirrored_by_feet(points, pairs4):
+    """+1 when the labels face against the toes (mirrored), -1 when with them, 0 unknown."""
+    lx, lz, ok_labels = label_facing(points, pairs4)
+    fx, fz, ok_feet = toe_facing(points, pairs4)
+    if not (ok_labels and ok_feet):
+        return 0
+    cosine = lx * fx + lz * fz
+    if cosine < -0.5:
+        return 1
+    if cosine > 0.5:
+        return -1
+    return 0

@@ -1,0 +1,105 @@
+"""Kalman filter arithmetic for one joint, compiled with numba (used by the fusion kernel).
+
+State ``x`` ``(6,)``: position and velocity, metres and m/s, world frame; covariance ``p``
+``(6, 6)``. Measurements are positions with a ``(3, 3)`` covariance. The constant-velocity
+model is thesis §2.4.2 with continuous white-noise acceleration (Bar-Shalom et al. 2001,
+§6.2); the update is the standard Kalman filter of thesis §2.6.1, written out for
+``H = [I 0]`` so nothing is allocated per joint.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+__all__ = ["inverse3", "mahalanobis2", "predict", "update"]
+
+
+@njit(cache=True)
+def inverse3(a, out):
+    """Inverse of a 3×3 matrix into ``out``; returns False when singular."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    if abs(det) < 1e-300:
+        return False
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+    return True
+
+
+@njit(cache=True)
+def predict(x, p, dt, q, zero_velocity):
+    """Advance one joint's state ``x`` (6,) and covariance ``p`` (6, 6) by ``dt`` seconds."""
+    if zero_velocity:
+        for i in range(3):
+            x[3 + i] = 0.0
+            p[i, i] += q * dt
+        return
+    # x = F x with F = [[I, dt I], [0, I]]
+    for i in range(3):
+        x[i] += dt * x[3 + i]
+    # P = F P F^T, block-wise
+    for i in range(3):
+        for j in range(6):
+            p[i, j] += dt * p[3 + i, j]
+    for i in range(6):
+        for j in range(3):
+            p[i, j] += dt * p[i, 3 + j]
+    q11, q12, q22 = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
+    for i in range(3):
+        p[i, i] += q11
+        p[i, 3 + i] += q12
+        p[3 + i, i] += q12
+        p[3 + i, 3 + i] += q22
+
+
+@njit(cache=True)
+def update(x, p, z, r, work3, inv3, gain):
+    """Kalman update of one joint with a position measurement ``z`` (3,), covariance ``r``."""
+    for i in range(3):
+        for j in range(3):
+            work3[i, j] = p[i, j] + r[i, j]
+    if not inverse3(work3, inv3):
+        return
+    for i in range(6):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += p[i, k] * inv3[k, j]
+            gain[i, j] = s
+    nu0, nu1, nu2 = z[0] - x[0], z[1] - x[1], z[2] - x[2]
+    for i in range(6):
+        x[i] += gain[i, 0] * nu0 + gain[i, 1] * nu1 + gain[i, 2] * nu2
+    # P = P - K P[:3, :]
+    old = p[:3, :].copy()
+    for i in range(6):
+        for j in range(6):
+            p[i, j] -= gain[i, 0] * old[0, j] + gain[i, 1] * old[1, j] + gain[i, 2] * old[2, j]
+    for i in range(6):
+        for j in range(i + 1, 6):
+            m = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = m
+            p[j, i] = m
+
+
+@njit(cache=True)
+def mahalanobis2(x, p, z, r, work3, inv3):
+    for i in range(3):
+        for j in range(3):
+            work3[i, j] = p[i, j] + r[i, j]
+    if not inverse3(work3, inv3):
+        return 1e300
+    d = 0.0
+    for i in range(3):
+        for j in range(3):
+            d += (z[i] - x[i]) * inv3[i, j] * (z[j] - x[j])
+    return d
