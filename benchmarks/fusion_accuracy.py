@@ -67,7 +67,11 @@ def one(clip: str, rig: str, seed: int, rules: bool) -> dict:
     best_name = next(k for k in base if k.startswith("best camera"))
     best = base[best_name]
     same = evaluate(on_frames_of(fused, baselines(recording)[best_name]), truth)
+    smoothed = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
+        filter={"smooth": True})), truth)
     row = {
+        "smooth_best": smoothed.mpjpe_mm / best.mpjpe_mm,
+        "smooth_jitter": smoothed.jitter_m_s2 / smoothed.jitter_truth_m_s2,
         "best": result.mpjpe_mm / best.mpjpe_mm,
         "best_same": same.mpjpe_mm / best.mpjpe_mm,
         "fused_mm": result.mpjpe_mm,
@@ -110,6 +114,10 @@ def main() -> None:
     for rig, items in rows.items():
         values = [np.median([r[key] for r in items]) for key, _ in columns]
         print(f"  {rig:14s}" + "".join(f"{v:10.2f}" for v in values))
+    print("offline, --smooth (RTS): fused / best camera, jitter / truth's")
+    for rig, items in rows.items():
+        print(f"  {rig:14s}{np.median([r['smooth_best'] for r in items]):10.2f}"
+              f"{np.median([r['smooth_jitter'] for r in items]):10.2f}")
     print("update rules, MPJPE mm (median over every rig, clip and seed):")
     everything = [r for items in rows.values() for r in items]
     for rule in RULES:
