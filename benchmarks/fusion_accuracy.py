@@ -1,12 +1,12 @@
 """Fusion accuracy across rigs, clips and seeds, against every baseline — the README table.
 
-Run from the project root:  python benchmarks/fusion_accuracy.py [--seeds 2] [--quick]
+Run from the project root:  python benchmarks/fusion_accuracy.py [--seeds 2]
 
-Every BVH clip in ../shared/data/bvh and the shipped sample, on the rigs below, Kinect v2
-sensors. Clips are split in two halves: the default settings were chosen on the first half
-(``--split tune``), and the figures reported are on the second (``--split held-out``, the
-default). Per rig the table gives medians over clips and seeds of: fused MPJPE over the best
-single camera's, and over each baseline's; jitter over the truth's; lag; coverage of the
+Every BVH clip in ../shared/data/bvh (the shipped sample is a copy of cmu/131_01, so it is not
+counted twice), on the rigs below, Kinect v2 sensors. Clips alternate between two sets: the
+default settings were chosen on the first (``--split tune``), and the figures reported are on
+the second (``--split held-out``, the default). Per rig the table gives medians over clips
+and seeds of: fused MPJPE over the best single camera's, and over each baseline's; jitter over the truth's; lag; coverage of the
 joint-frames some camera sees; left/right label errors after the first second. "÷best,same"
 compares fusion with the best camera on the joint-frames that camera sees (fusion also covers
 frames where only weaker cameras see the person, which the plain ratio holds against it).
@@ -33,7 +33,7 @@ RIGS = ("thesis-90", "thesis-facing", "front-3", "around-4", "random:1", "random
 
 
 def clips(split: str) -> list[str]:
-    every = sorted(str(p) for p in DATA.glob("bvh/**/*.bvh")) + ["cmu_131_01"]
+    every = sorted(str(p) for p in DATA.glob("bvh/**/*.bvh"))
     return every[0::2] if split == "tune" else every[1::2]
 
 

@@ -137,6 +137,11 @@ def _finite(value: Any) -> float | None:
 
 
 def _matrix(value: Any, what: str, path: str | None) -> np.ndarray:
+    rows_ok = isinstance(value, list) and all(
+        isinstance(row, list) and all(_finite(v) is not None for v in row) for row in value)
+    if not rows_ok:
+        raise InputError(f"{what}: world_from_camera must be a 4x4 array of finite numbers",
+                         path)
     try:
         matrix = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):

@@ -75,6 +75,13 @@ def _fusion_config(args: argparse.Namespace):
 
         raise InputError("--filter particle is not built yet (issue 6); use kalman, none, "
                          "holt or one-euro")
+    from .errors import InputError
+
+    if args.particles is not None:
+        raise InputError("--particles needs --filter particle, which is not built yet (issue 6)")
+    if args.smooth and args.filter not in (None, "kalman"):
+        raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
+                         f"--filter {args.filter}")
     motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion, args.motion)
     changes = {
         "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
@@ -128,6 +135,25 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
           f"{', smoothed' if config.filter.smooth and config.filter.kind == 'kalman' else ''}; "
           f"{rate:,.0f} frames/s): "
           f"wrote {args.output}")
+    return EXIT_OK
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import kabsch_calibration
+    from .calibration import write_calibration
+    from .io import read_recording
+
+    calibration = kabsch_calibration(read_recording(args.inputs), args.reference)
+    write_calibration(calibration, args.output)
+    reference = calibration.extra["reference"]
+    for name, camera in calibration.cameras.items():
+        if name == reference:
+            print(f"  {name}: the reference (its frame is the world frame)")
+        else:
+            mirrored = ", labels mirrored (it sees the back)" if camera.extra["mirrored"] else ""
+            print(f"  {name}: median residual {camera.extra['residual_median_mm']:.1f} mm"
+                  f"{mirrored}")
+    print(f"wrote {args.output} (robust Kabsch of each camera onto {reference})")
     return EXIT_OK
 
 
@@ -231,6 +257,18 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("--max-people", type=int, metavar="N")
     fuse.add_argument("--particles", type=int, metavar="N", help="particle filter (issue 6)")
     fuse.set_defaults(run=_cmd_fuse)
+
+    calibrate = commands.add_parser(
+        "calibrate", help="each camera's pose from the user's own skeleton",
+        description="Calibrate cameras from the skeletons they share: a robust rigid fit of "
+        "every camera onto the reference on joints both track (a camera seeing the back is "
+        "tried mirrored too). Writes the calibration JSON of INTERFACES.md.",
+    )
+    calibrate.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
+    calibrate.add_argument("-o", "--output", required=True, metavar="CALIB.json")
+    calibrate.add_argument("--reference", metavar="NAME",
+                           help="the camera whose frame is the world (default: the first)")
+    calibrate.set_defaults(run=_cmd_calibrate)
 
     config = commands.add_parser("config", help="print fusion parameters as TOML")
     config.add_argument("--defaults", action="store_true", help="the built-in defaults")

@@ -106,6 +106,21 @@ def pose_sequence_from_stream(
     return PoseSequence(times, positions, ids, stream.skeleton)
 
 
+def _single_camera_csv(path: str, read_csv):
+    """The CSV's streams, refusing per-camera observations (a ``camera`` column)."""
+    from .io._text import read_text
+
+    first = read_text(path).split("\n", 1)[0]
+    columns = [c.strip().lower() for c in first.split(",")]
+    streams = read_csv(path)
+    if "camera" in columns:
+        raise InputError(
+            "per-camera observations (it has a camera column), not fused skeletons: "
+            "fuse them first (skelfuse fuse)", path,
+        )
+    return streams
+
+
 def read_estimate(path: str | PathLike[str]) -> PoseSequence:
     """Read a fused estimate: a fused CSV, or a native recording of one stream.
 
@@ -120,14 +135,7 @@ def read_estimate(path: str | PathLike[str]) -> PoseSequence:
     path = fspath(path)
     fmt = detect_format(path)
     if fmt == "csv":
-        with open(path, encoding="utf-8-sig") as f:
-            header = [c.strip().lower() for c in f.readline().split(",")]
-        if "camera" in header:
-            raise InputError(
-                "per-camera observations (it has a camera column), not fused skeletons: "
-                "fuse them first (skelfuse fuse)", path,
-            )
-        (stream,) = read_csv(path)
+        (stream,) = _single_camera_csv(path, read_csv)
         return pose_sequence_from_stream(stream)
     if fmt != "native":
         raise InputError(

@@ -51,7 +51,8 @@ def _groups(**values: float) -> MappingProxyType:
 class FilterConfig:
     """The state estimator run per joint."""
 
-    #: ``kalman``; ``none`` (the fused observations themselves, unfiltered); or the baselines
+    #: ``kalman``; ``none`` (the fused observations themselves, unfiltered, with labels and
+    #: bone constraints still applied); or the baselines
     #: ``holt`` (the Kinect SDK's double-exponential smoothing, default preset) and
     #: ``one-euro`` (Casiez et al. 2012), each run on the unfiltered fused observations.
     kind: str = "kalman"
@@ -236,8 +237,10 @@ class ConstraintConfig:
         _positive("constraints.tolerance", self.tolerance)
         if not 0.0 <= self.stiffness <= 1.0:
             raise InputError(f"constraints.stiffness must be in 0..1, got {self.stiffness}")
-        if self.min_samples < 1 or self.update_every < 1:
-            raise InputError("constraints.min_samples and update_every must be at least 1")
+        if self.min_samples < 1 or self.update_every < 1 or self.sweeps < 0:
+            raise InputError("constraints.min_samples and update_every must be at least 1, "
+                             "sweeps at least 0")
+        _non_negative("constraints.forget", self.forget)
 
 
 @dataclass(frozen=True)
@@ -272,6 +275,11 @@ class FusionConfig:
     association: AssociationConfig = field(default_factory=AssociationConfig)
     #: Output rate in Hz for timestamped inputs; 0 takes the fastest camera's rate.
     rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.rate, int | float) and 0 <= self.rate < 1e4):
+            raise InputError(f"rate must be 0 (the cameras' own) or a rate in Hz, got "
+                             f"{self.rate!r}")
 
     def with_changes(self, **tables: dict[str, Any]) -> FusionConfig:
         """A copy with some fields replaced: ``with_changes(rule={"rule": "average"})``."""
@@ -344,7 +352,7 @@ def _from_dict(data: dict[str, Any]) -> FusionConfig:
                 raise InputError(f"[{key}] must be a table")
             tables[key] = _table(key, _TABLES[key], value)
         elif key == "rate":
-            top["rate"] = float(value)
+            top["rate"] = _typed("rate", value, 0.0)
         else:
             raise InputError(f"unknown table or key {key!r} (expected {', '.join(_TABLES)}, "
                              "rate)")
@@ -367,9 +375,34 @@ def _table(name: str, cls: type, values: dict[str, Any]):
                 raise InputError(f"unknown joint group {sorted(unknown)[0]!r} in {name}.{key}")
             value = MappingProxyType({**default, **value})
         elif isinstance(default, tuple):
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise InputError(f"{name}.{key} must be a list of names, got {value!r}")
             value = tuple(value)
+        else:
+            value = _typed(f"{name}.{key}", value, default)
         kwargs[key] = value
     return cls(**kwargs)
+
+
+def _typed(name: str, value: Any, default: Any) -> Any:
+    """``value`` checked against the type of the default: a bool is a bool, an int a whole
+    number, a float any number, a str a string."""
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+        kind = "true or false"
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        kind = "a whole number"
+    elif isinstance(default, float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        kind = "a number"
+        value = float(value) if ok else value
+    else:
+        ok = isinstance(value, str)
+        kind = "text"
+    if not ok:
+        raise InputError(f"{name} must be {kind}, got {value!r}")
+    return value
 
 
 def defaults_toml(config: FusionConfig | None = None) -> str:
@@ -406,7 +439,8 @@ def defaults_toml(config: FusionConfig | None = None) -> str:
 
 
 def _field_comment(source: str, name: str) -> list[str]:
-    """The ``#:`` comment lines right above ``name:`` in a dataclass's source."""
+    """The ``#:`` comment lines right above ``name:`` in a dataclass's source (empty for a
+    field that shares the comment of the field before it)."""
     lines = source.splitlines()
     for k, line in enumerate(lines):
         if line.strip().startswith(f"{name}:"):
@@ -415,9 +449,5 @@ def _field_comment(source: str, name: str) -> list[str]:
             while j >= 0 and lines[j].strip().startswith("#:"):
                 comment.insert(0, lines[j].strip()[2:].strip())
                 j -= 1
-            if not comment:  # a field sharing the comment of the field above it
-                j = k - 1
-                while j >= 0 and not lines[j].strip().startswith("#:"):
-                    j -= 1
             return comment
     return []

@@ -44,9 +44,13 @@ def fuse_files(
     from ..calibrate import kabsch_calibration
     from ..io import read_recording
     from ..io.csv import write_fused_csv
-    from .pipeline import Fuser
+    from .pipeline import fuse_recording
 
     recording = read_recording(inputs)
+    for stream in recording.streams():
+        if not stream.has_positions:
+            raise InputError(f"camera {stream.name!r} holds joint orientations only, no "
+                             "positions: fuse the positions files", stream.metadata.get("path"))
     calibrated_here = False
     if calibration is not None:
         cal = read_calibration(calibration)
@@ -57,13 +61,11 @@ def fuse_files(
         cal = recording.calibration
     else:
         cal = kabsch_calibration(recording)
-        calibrated_here = True
+        calibrated_here = len(recording.cameras) > 1
     if len(recording.cameras) == 0:
         raise InputError("no cameras in the inputs")
     start = time.perf_counter()
-    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()], cal,
-                  config)
-    estimate = fuser.run(recording, progress=progress)
+    estimate = fuse_recording(recording, cal, config, progress=progress)
     seconds = time.perf_counter() - start
     write_fused_csv(output, estimate.timestamps, estimate.positions, estimate.person_ids,
                     estimate.skeleton.joint_names)

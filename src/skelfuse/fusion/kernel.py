@@ -57,7 +57,7 @@ def fuse_ticks(
     sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint,
     fpar, ipar,
     x, pc, alive, init, last_obs, last_time, reject, person_ids, counters, assoc, last_seen,
-    flags, pending, against_feet, walk, hist, hist_count, learned,
+    flags, pending, against_feet, walk, seen, hist, hist_count, learned,
     out, out_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
 ):
     """Advance the fusion state over ``K`` ticks; fills ``out`` ``(K, P, J, 3)`` and
@@ -114,10 +114,14 @@ def fuse_ticks(
         # ---- associate each camera's bodies with people
         body_of[:, :] = -1
         for p in range(n_people):
-            anchored[p] = alive[p] and init[p, root]
-            if anchored[p]:
+            # where the person was last estimated: a short dropout keeps the person findable
+            anchored[p] = alive[p] and (init[p, root] or t - seen[p, 2] <= fpar[F_TIMEOUT])
+            if alive[p] and init[p, root]:
                 anchor[p, 0] = x[p, root, 0]
                 anchor[p, 1] = x[p, root, 2]
+            elif anchored[p]:
+                anchor[p, 0] = seen[p, 0]
+                anchor[p, 1] = seen[p, 1]
         for c in range(n_cams):
             taken[:] = False
             for b in range(n_slots):
@@ -170,6 +174,9 @@ def fuse_ticks(
                             person_ids[p] = counters[0]
                             counters[0] += 1
                             against_feet[p] = 0
+                            for a in range(4):
+                                seen[p, a] = 0.0
+                            seen[p, 2] = -1e300  # never estimated yet
                             for a in range(5):
                                 walk[p, a] = 0.0
                             for j in range(n_joints):
@@ -489,7 +496,7 @@ def fuse_ticks(
                 else:
                     update(x[p, j], pc[p, j], z, r, work3, inv3, gain)
                 last_obs[p, j] = t
-                if any_tracked:
+                if any_tracked and (tracked_kept or restart):
                     tracked_now[p, j] = True
             if store:  # the smoother works on the filter's own states, before constraints
                 xs_f[k, p] = x[p]
@@ -506,8 +513,8 @@ def fuse_ticks(
                         if bin_ < hist.shape[2]:
                             hist[p, i, bin_] += 1.0
                             hist_count[p, i] += 1
-                counters[1] += 1
-                periodic = counters[1] % ipar[I_UPDATE_EVERY] == 0
+                seen[p, 3] += 1.0  # this person's own frame count
+                periodic = int(seen[p, 3]) % ipar[I_UPDATE_EVERY] == 0
                 for i in range(n_bones):
                     # early on every new sample counts; later, re-estimate now and then
                     early = hist_count[p, i] < 10 * ipar[I_MIN_SAMPLES] and \
@@ -524,7 +531,8 @@ def fuse_ticks(
                                 break
                     if periodic and fpar[F_FORGET] > 0.0:
                         # old evidence fades (time constant ``forget`` seconds)
-                        keep_share = np.exp(-ipar[I_UPDATE_EVERY] / (30.0 * fpar[F_FORGET]))
+                        keep_share = np.exp(-ipar[I_UPDATE_EVERY] * max(dt_person[p], 0.0)
+                                            / fpar[F_FORGET])
                         for bb in range(hist.shape[2]):
                             hist[p, i, bb] *= keep_share
                 for _sweep in range(ipar[I_SWEEPS]):
@@ -607,6 +615,10 @@ def fuse_ticks(
                             flags[p, c, i] = not flags[p, c, i]
                             pending[p, c, i] = 0
             # ---- output: joints observed recently enough
+            if init[p, root]:
+                seen[p, 0] = x[p, root, 0]
+                seen[p, 1] = x[p, root, 2]
+                seen[p, 2] = t
             for j in range(n_joints):
                 if init[p, j] and t - last_obs[p, j] > fpar[F_MAX_PRED]:
                     init[p, j] = False

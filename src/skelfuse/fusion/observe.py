@@ -18,7 +18,13 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import InputError
-from ..recording import STATE_INFERRED, STATE_TRACKED, CameraStream, Recording
+from ..recording import (
+    NOMINAL_RATE_HZ,
+    STATE_INFERRED,
+    STATE_TRACKED,
+    CameraStream,
+    Recording,
+)
 from ..skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
 from ..sync import match_frames, median_period
 from .config import FusionConfig, ObservationConfig
@@ -111,11 +117,16 @@ def _ticks(streams: Sequence[CameraStream], offsets: Sequence[float], rate: floa
     """Output ticks on the world clock covering every camera."""
     if all(s.timestamps_nominal for s in streams) and not any(offsets):
         # synchronised files without timestamps: output frame k is input frame k
-        return np.arange(max(s.n_frames for s in streams)) / (rate or 30.0)
+        return np.arange(max(s.n_frames for s in streams)) / NOMINAL_RATE_HZ
     period = 1.0 / rate if rate else min(median_period(s.timestamps) for s in streams)
     start = min(s.timestamps[0] + o for s, o in zip(streams, offsets, strict=True))
     end = max(s.timestamps[-1] + o for s, o in zip(streams, offsets, strict=True))
     count = int(np.floor((end - start) / period + 0.5)) + 1
+    frames = sum(s.n_frames for s in streams)
+    if count > 4 * frames + 1000:
+        raise InputError(
+            f"the cameras' clocks, after their time_offset, span {end - start:.0f} s but hold "
+            f"only {frames} frames: check the calibration's time_offset values")
     return start + period * np.arange(count)
 
 

@@ -8,7 +8,6 @@ equal. The offline path can add a Rauch–Tung–Striebel smoother (``filter.smo
 
 from __future__ import annotations
 
-import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -111,6 +110,8 @@ class Fuser:
             "pending": np.zeros((people, cams, pairs), np.int64),
             "against_feet": np.zeros(people, np.int64),
             "walk": np.zeros((people, 5)),
+            # last estimated pelvis x, z and its time; the person's frame count
+            "seen": np.tile(np.array([0.0, 0.0, -1e300, 0.0]), (people, 1)),
             "hist": np.zeros((people, bones, kernel.BINS)),
             "hist_count": np.zeros((people, bones), np.int64),
             "learned": np.zeros((people, bones)),
@@ -139,6 +140,7 @@ class Fuser:
         ``progress``, if given, is called with ``(done, total)`` ticks as work proceeds.
         """
         self._check_cameras(recording)
+        self.reset()
         raw = frames_from_recording(recording, self.calibration, self.config.rate)
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
         smooth = self.config.filter.smooth and self.config.filter.kind == "kalman"
@@ -245,7 +247,7 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     arrays = (sides, pairs, pair_index, skeleton.mirror.astype(np.int64),
               skeleton.bones.astype(np.int64), pairs4, int(skeleton.root), q_joint, gate_joint,
               fpar, ipar)
-    return {"arrays": arrays, "q_joint": q_joint}
+    return {"arrays": arrays}
 
 
 def _to_pose_sequence(times: np.ndarray, out: np.ndarray, out_ids: np.ndarray,
@@ -330,7 +332,4 @@ def fuse_recording(
         raise InputError("the recording has no calibration; give one (skelfuse calibrate)")
     fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
                   calibration, config)
-    start = _time.perf_counter()
-    result = fuser.run(recording, progress=progress)
-    fuser.last_run_seconds = _time.perf_counter() - start
-    return result
+    return fuser.run(recording, progress=progress)

@@ -89,8 +89,16 @@ def read_file(path: str | PathLike[str], name: str | None = None) -> Recording:
                 raise InputError(
                     f"NAME=PATH names one camera, but the file holds {len(result.cameras)}", path
                 )
+            old = result.camera_names[0]
             stream = result.streams()[0].renamed(name)
-            result = Recording({name: stream}, result.calibration, result.truth, result.metadata)
+            calibration = result.calibration
+            if calibration is not None and old in calibration.cameras:
+                from ..calibration import Calibration
+
+                calibration = Calibration({name: calibration.cameras[old]},
+                                          calibration.floor_normal, calibration.floor_d,
+                                          calibration.extra)
+            result = Recording({name: stream}, calibration, result.truth, result.metadata)
         return result
     streams: list[CameraStream] = result
     if name is not None:

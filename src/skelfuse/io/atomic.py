@@ -21,7 +21,11 @@ def atomic_open(path: str | PathLike[str], mode: str = "w", **kwargs) -> Iterato
     """Open a temporary file beside ``path``; on a clean exit rename it to ``path``."""
     path = fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp",
+                                   dir=folder)
+    except OSError as error:
+        raise OSError(error.errno, f"cannot write: {error.strerror}", path) from None
     try:
         # mkstemp makes the file private; give it the permissions a plain open() would
         umask = os.umask(0)

@@ -11,8 +11,9 @@ first seven columns only, positions in the world frame. Both read here: a file w
 ``camera`` column is one camera named after the file; without ``state`` every joint counts
 as tracked. Columns after these are allowed and ignored.
 
-Numbers are written at full precision (Python's shortest round-trip form), so writing and
-reading back gives identical arrays. A joint whose position is NaN is left out. A frame in
+Per-camera observations are written at full precision (Python's shortest round-trip form), so
+writing and reading back gives identical arrays; fused skeletons are written to the
+micrometre and microsecond. A joint whose position is NaN is left out. A frame in
 which a camera saw nobody has no rows.
 """
 
@@ -248,6 +249,10 @@ def write_camera_csv(streams: Sequence[CameraStream], path: str | PathLike[str])
     Rows: every camera, frame, present body and joint with a finite position, in that order;
     ``frame`` is the stream's row index, positions in the camera frame, metres.
     """
+    for stream in streams:
+        if any(ch in stream.name for ch in ",\n\r"):
+            raise InputError(f"camera name {stream.name!r} holds a comma or line break, which "
+                             "the CSV layout cannot carry; name the camera as NAME=PATH", path)
     with atomic_open(path, "w", encoding="utf-8", newline="\n") as f:
         f.write(",".join(CAMERA_COLUMNS) + "\n")
         for stream in streams:

@@ -91,6 +91,8 @@ def simulate(
     from .retarget import load_motion
 
     model = get_sensor(sensor)
+    if not isinstance(seed, int) or seed < 0:
+        raise InputError(f"the seed must be a whole number, 0 or more, got {seed!r}")
     clips = [motion] if isinstance(motion, str | os.PathLike) else list(motion)
     if people < 1:
         raise InputError(f"people must be at least 1, got {people}")
@@ -204,7 +206,16 @@ def simulate_to_folder(
         return path
 
     write_native(recording, out("recording.skf"), created=None)
-    write_calibration(recording.calibration, out("calibration.json"))
+    calibration = recording.calibration
+    if export == "skeleton":
+        # .skeleton files carry no timestamps: their frame k is world frame k, so the
+        # calibration that goes with them has no clock offsets (recording.skf keeps them)
+        calibration = Calibration(
+            {name: CameraCalibration(cam.world_from_camera, 0.0, cam.extra)
+             for name, cam in calibration.cameras.items()},
+            calibration.floor_normal, calibration.floor_d,
+            {**calibration.extra, "time_offsets": "zero: for the exported .skeleton files"})
+    write_calibration(calibration, out("calibration.json"))
     truth = recording.truth
     write_fused_csv(out("truth.csv"), truth.timestamps, truth.positions, truth.person_ids,
                     truth.skeleton.joint_names)
