@@ -5,11 +5,12 @@ Run from the project root:  python benchmarks/fusion_accuracy.py [--seeds 2]
 Every BVH clip in ../shared/data/bvh (the shipped sample is a copy of cmu/131_01, so it is not
 counted twice), on the rigs below, Kinect v2 sensors. Clips alternate between two sets: the
 default settings were chosen on the first (``--split tune``), and the figures reported are on
-the second (``--split held-out``, the default). Per rig the table gives medians over clips
-and seeds of: fused MPJPE over the best single camera's, and over each baseline's; jitter over the truth's; lag; coverage of the
-joint-frames some camera sees; left/right label errors after the first second. "÷best,same"
-compares fusion with the best camera on the joint-frames that camera sees (fusion also covers
-frames where only weaker cameras see the person, which the plain ratio holds against it).
+the second (``--split held-out``, the default). Per rig the table gives medians over clips and
+seeds of: fused MPJPE over the best single camera's, and over each baseline's; jitter over the
+truth's; lag; coverage of the joint-frames some camera sees; left/right label errors after the
+first second. "÷best,same" compares fusion with the best camera on the joint-frames that camera
+sees (fusion also covers frames where only weaker cameras see the person, which the plain ratio
+holds against it).
 """
 
 from __future__ import annotations

@@ -211,3 +211,33 @@ def test_config_defaults_print_as_loadable_toml(tmp_path, capsys):
     path.write_text(text)
     assert main(["config", str(path)]) == 0
     assert capsys.readouterr().out.strip() == text.strip()
+
+
+def test_calibrate_writes_a_calibration_fuse_accepts(tmp_path, capsys):
+    master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")
+    sub = shared("azure_kinect_dual", "01_sub", "positions_3d.csv")
+    calib = tmp_path / "calib.json"
+    assert main(["calibrate", f"master={master}", f"sub={sub}", "-o", str(calib)]) == 0
+    out = capsys.readouterr().out
+    assert "sub: median residual" in out and "master: the reference" in out
+    data = json.loads(calib.read_text())
+    assert set(data["cameras"]) == {"master", "sub"}
+    assert data["cameras"]["master"]["world_from_camera"] == np.eye(4).tolist()
+    assert main(["fuse", f"master={master}", f"sub={sub}", "--calibration", str(calib),
+                 "-o", str(tmp_path / "f.csv")]) == 0
+    assert "calibrated from the skeletons" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("toml, message", [
+    ("[association]\nmax_people = 2.5\n", "association.max_people must be a whole number"),
+    ("[filter]\nsmooth = \"no\"\n", "filter.smooth must be true or false"),
+    ("[labels]\nmirror = \"cam1\"\n", "labels.mirror must be a list of names"),
+    ("rate = -5\n", "rate must be 0"),
+])
+def test_bad_config_values_are_one_line_errors(simulated, tmp_path, toml, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(toml)
+    result = _run("fuse", str(simulated / "recording.skf"), "--config", str(path),
+                  "-o", str(tmp_path / "x.csv"))
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and str(path) in result.stderr
