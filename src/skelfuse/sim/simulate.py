@@ -84,7 +84,7 @@ def simulate(
         A rig preset or ``random:SEED`` (see :mod:`skelfuse.sim.rigs`).
     people:
         How many people; with one clip for several people, each later person performs it
-        with a delay of a third of the clip, standing :data:`PERSON_SPACING` m aside.
+        a third of the clip later (standing still until then), :data:`PERSON_SPACING` m aside.
     errors:
         Error model to use instead of the sensor preset's (e.g. ``without_errors()``).
     """
@@ -104,9 +104,12 @@ def simulate(
     facing = np.zeros((frames, people, 3))
     for p, clip in enumerate(loaded):
         positions, heading = place_motion(clip.positions, clip.facing, root)
+        # a later person performing the same clip starts a third of it later, standing in
+        # their first pose until then (no wrap-around, which would be a teleport)
         shift = (p * len(positions)) // 3 if p and clips[p] == clips[0] else 0
-        positions = np.roll(positions, -shift, axis=0)[:frames]
-        heading = np.roll(heading, -shift, axis=0)[:frames]
+        positions = np.concatenate([np.repeat(positions[:1], shift, axis=0),
+                                    positions])[:frames]
+        heading = np.concatenate([np.repeat(heading[:1], shift, axis=0), heading])[:frames]
         positions = positions + np.array([PERSON_SPACING * p, 0.0, -0.4 * p])
         truth[:, p] = positions
         facing[:, p] = heading
