@@ -254,9 +254,9 @@ def test_config_round_trips_through_toml_and_refuses_unknown_keys(tmp_path):
 
 
 def test_the_two_azure_kinects_fuse_into_a_steadier_skeleton():
-    """Real data: the fused skeleton's jitter is at most 0.6 x that of the better of the two
-    real Azure Kinects, and its bone-length spread at most 0.65 x (0.58 and 0.63 measured;
-    the issue's 0.6 is met on set 01 only, see the README)."""
+    """Real data: the fused skeleton's jitter and bone-length spread are each at most 0.6 x
+    those of the better of the two real Azure Kinects (a plain average reaches about 0.8 x
+    in jitter and makes the bones less steady)."""
     from skelfuse.calibrate import kabsch_calibration
     from skelfuse.io import read_recording
 
@@ -276,7 +276,7 @@ def test_the_two_azure_kinects_fuse_into_a_steadier_skeleton():
         jitter = [_jitter(p) for p in cameras]
         spread = [_bone_spread(p, skeleton) for p in cameras]
         assert _jitter(fused) <= 0.6 * min(jitter)
-        assert _bone_spread(fused, skeleton) <= 0.65 * min(spread)
+        assert _bone_spread(fused, skeleton) <= 0.6 * min(spread)
 
 
 def _jitter(positions: np.ndarray) -> float:

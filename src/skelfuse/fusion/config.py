@@ -219,13 +219,13 @@ class ConstraintConfig:
     tolerance: float = 0.05
     #: Frames with both ends of a bone tracked before its length is trusted; the length is the
     #: median over such frames, re-estimated as evidence grows.
-    min_samples: int = 10
+    min_samples: int = 50
     #: Re-estimate the learned lengths with every new sample while they are few (under ten
     #: times ``min_samples``), then every this many frames.
     update_every: int = 15
     #: Within the tolerance, pull each bone this fraction of the way to its learned length
     #: every frame (0: only clip to the tolerance, as the thesis did; 1: rigid bones).
-    stiffness: float = 0.5
+    stiffness: float = 0.8
     #: Old evidence of a bone's length fades with this time constant, seconds (0: never), so
     #: a tracker that settles into a person's proportions is followed.
     forget: float = 0.0
