@@ -73,6 +73,10 @@ class FilterConfig:
     #: ... or until its predicted position is this uncertain (σ per axis, metres), whichever
     #: comes first: a hand guessed for half a second is a guess, not an estimate.
     max_uncertainty: float = 0.12
+    #: Frames of latency spent on smoothing: 1 (the default) reports each tick one frame
+    #: late, smoothed with the next tick's measurements (a one-step Rauch–Tung–Striebel
+    #: smoother: much less jitter, within one frame of lag); 0 reports the filter at once.
+    fixed_lag: int = 1
     #: Offline only: run the Rauch–Tung–Striebel smoother backwards over the filtered states.
     smooth: bool = False
 
@@ -82,6 +86,8 @@ class FilterConfig:
         _positive("filter.process_noise", self.process_noise)
         _positive("filter.max_prediction", self.max_prediction)
         _positive("filter.max_uncertainty", self.max_uncertainty)
+        if self.fixed_lag not in (0, 1):
+            raise InputError(f"filter.fixed_lag must be 0 or 1 frame, got {self.fixed_lag!r}")
         _group_values("filter.group_process_noise", self.group_process_noise)
 
 

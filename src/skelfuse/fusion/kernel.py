@@ -52,17 +52,58 @@ def _keep_best_scored(used, scores_k, body_of_p):
 
 
 @njit(cache=True)
+def _constrain(positions, covariance, ok, learned, bones, tolerance, stiffness, sweeps):
+    """Bone constraints on one person: ``positions`` ``(J, >=3)`` corrected in place.
+
+    Parents first, a bone outside ``tolerance`` of its learned length is brought inside and
+    pulled ``stiffness`` of the rest of the way to it; its two ends move in proportion to their
+    position variances (from ``covariance`` ``(J, 6, 6)``), so a joint that is only
+    predicted follows a well-seen one. ``sweeps`` passes let neighbouring corrections settle.
+    """
+    for _sweep in range(sweeps):
+        for i in range(bones.shape[0]):
+            a, c = bones[i, 0], bones[i, 1]
+            if learned[i] <= 0.0 or not ok[a] or not ok[c]:
+                continue
+            dx = positions[c, 0] - positions[a, 0]
+            dy = positions[c, 1] - positions[a, 1]
+            dz = positions[c, 2] - positions[a, 2]
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < 1e-9:
+                continue
+            target = min(max(d, learned[i] * (1.0 - tolerance)), learned[i] * (1.0 + tolerance))
+            target += stiffness * (learned[i] - target)
+            if target == d:
+                continue
+            va = covariance[a, 0, 0] + covariance[a, 1, 1] + covariance[a, 2, 2]
+            vc = covariance[c, 0, 0] + covariance[c, 1, 1] + covariance[c, 2, 2]
+            wc = vc / (va + vc) if va + vc > 0 else 0.5
+            step = (target - d) / d
+            positions[c, 0] += wc * step * dx
+            positions[c, 1] += wc * step * dy
+            positions[c, 2] += wc * step * dz
+            positions[a, 0] -= (1.0 - wc) * step * dx
+            positions[a, 1] -= (1.0 - wc) * step * dy
+            positions[a, 2] -= (1.0 - wc) * step * dz
+
+
+@njit(cache=True)
 def fuse_ticks(
     tick_times, obs, states, ids, scores, sigmas, cam_pos,
     sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint,
     fpar, ipar,
     x, pc, alive, init, last_obs, last_time, reject, person_ids, counters, assoc, last_seen,
     flags, pending, against_feet, walk, seen, hist, hist_count, learned,
-    out, out_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
+    prev_x, prev_pc, prev_ok, prev_id,
+    out, out_ids, lagged, lagged_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
 ):
-    """Advance the fusion state over ``K`` ticks; fills ``out`` ``(K, P, J, 3)`` and
-    ``out_ids`` ``(K, P)`` (person id per slot, -1 where none). All state arrays are updated
-    in place. ``store`` keeps filtered and predicted states for the RTS smoother."""
+    """Advance the fusion state over ``K`` ticks.
+
+    Fills ``out`` ``(K, P, J, 3)`` with each tick's filtered estimate and ``out_ids``
+    ``(K, P)`` with the person id in each slot (-1 where none); ``lagged[k]`` holds the
+    estimate of the tick *before* tick k, smoothed with tick k's measurements (a one-frame
+    fixed-lag smoother), under ``lagged_ids[k]``. All state arrays are updated in place.
+    ``store`` keeps filtered and predicted states for the offline RTS smoother."""
     n_ticks, n_cams, n_slots, n_joints = states.shape
     n_people = x.shape[0]
     n_pairs = flags.shape[2]
@@ -84,6 +125,10 @@ def fuse_ticks(
     used = np.zeros(n_cams, np.bool_)
     source = np.zeros(n_cams, np.int64)
     tracked_now = np.zeros((n_people, n_joints), np.bool_)
+    pred_x = np.zeros((n_people, n_joints, 3))
+    pred_pp = np.zeros((n_people, n_joints, 3, 3))
+    cross = np.empty((3, 3))
+    gain3 = np.empty((3, 3))
     measured = np.zeros((n_people, n_joints, 3))
     dt_person = np.zeros(n_people)
     anchor = np.zeros((n_people, 2))
@@ -108,6 +153,11 @@ def fuse_ticks(
                     if init[p, j]:
                         predict(x[p, j], pc[p, j], dt, q_joint[j], zero_velocity)
                 last_time[p] = t
+            for j in range(n_joints):
+                for a in range(3):
+                    pred_x[p, j, a] = x[p, j, a]
+                    for bb in range(3):
+                        pred_pp[p, j, a, bb] = pc[p, j, a, bb]
             if store:
                 xs_p[k, p] = x[p]
                 ps_p[k, p] = pc[p]
@@ -208,9 +258,13 @@ def fuse_ticks(
         for p in range(n_people):
             if not alive[p]:
                 out_ids[k, p] = -1
+                lagged_ids[k, p] = prev_id[p]
                 for j in range(n_joints):
                     for a in range(3):
                         out[k, p, j, a] = np.nan
+                        lagged[k, p, j, a] = prev_x[p, j, a] if prev_ok[p, j] else np.nan
+                    prev_ok[p, j] = False
+                prev_id[p] = -1
                 continue
             out_ids[k, p] = person_ids[p]
             best_cam, best_score = -1, -1.0
@@ -535,33 +589,8 @@ def fuse_ticks(
                                             / fpar[F_FORGET])
                         for bb in range(hist.shape[2]):
                             hist[p, i, bb] *= keep_share
-                for _sweep in range(ipar[I_SWEEPS]):
-                    for i in range(n_bones):
-                        a, c = bones[i, 0], bones[i, 1]
-                        if learned[p, i] <= 0.0 or not init[p, a] or not init[p, c]:
-                            continue
-                        dx = x[p, c, 0] - x[p, a, 0]
-                        dy = x[p, c, 1] - x[p, a, 1]
-                        dz = x[p, c, 2] - x[p, a, 2]
-                        d = np.sqrt(dx * dx + dy * dy + dz * dz)
-                        if d < 1e-9:
-                            continue
-                        low = learned[p, i] * (1.0 - fpar[F_TOL])
-                        high = learned[p, i] * (1.0 + fpar[F_TOL])
-                        target = min(max(d, low), high)
-                        target += fpar[F_STIFFNESS] * (learned[p, i] - target)
-                        if target == d:
-                            continue
-                        va = pc[p, a, 0, 0] + pc[p, a, 1, 1] + pc[p, a, 2, 2]
-                        vc = pc[p, c, 0, 0] + pc[p, c, 1, 1] + pc[p, c, 2, 2]
-                        wc = vc / (va + vc) if va + vc > 0 else 0.5
-                        step = (target - d) / d
-                        x[p, c, 0] += wc * step * dx
-                        x[p, c, 1] += wc * step * dy
-                        x[p, c, 2] += wc * step * dz
-                        x[p, a, 0] -= (1.0 - wc) * step * dx
-                        x[p, a, 1] -= (1.0 - wc) * step * dy
-                        x[p, a, 2] -= (1.0 - wc) * step * dz
+                _constrain(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
+                           fpar[F_STIFFNESS], ipar[I_SWEEPS])
             # ---- an estimate whose labels face against its toes for a while is mirrored
             # as a whole (it locked onto a camera that saw the back): swap it
             if fpar[F_AUTO_LABEL] > 0.5:
@@ -627,3 +656,43 @@ def fuse_ticks(
                     init[p, j] = False
                 for a in range(3):
                     out[k, p, j, a] = x[p, j, a] if init[p, j] else np.nan
+            # ---- the previous tick, smoothed with this one (Rauch-Tung-Striebel, one step,
+            # on positions: x(k-1|k) = x(k-1|k-1) + C (x(k|k) - x(k|k-1)), with
+            # C = Cov(x(k-1), x(k) | k-1) P(k|k-1)^-1 and the cross-covariance
+            # P_pp + dt P_pv of the constant-velocity model)
+            lagged_ids[k, p] = prev_id[p]
+            for j in range(n_joints):
+                smooth_ok = prev_ok[p, j] and init[p, j] and prev_id[p] == person_ids[p]
+                if smooth_ok:
+                    dt = dt_person[p]
+                    for a in range(3):
+                        for bb in range(3):
+                            cross[a, bb] = prev_pc[p, j, a, bb] + (
+                                0.0 if zero_velocity else dt * prev_pc[p, j, a, 3 + bb])
+                    smooth_ok = inverse3(pred_pp[p, j], inv3)
+                if smooth_ok:
+                    for a in range(3):
+                        for bb in range(3):
+                            s = 0.0
+                            for m in range(3):
+                                s += cross[a, m] * inv3[m, bb]
+                            gain3[a, bb] = s
+                    for a in range(3):
+                        s = prev_x[p, j, a]
+                        for bb in range(3):
+                            s += gain3[a, bb] * (x[p, j, bb] - pred_x[p, j, bb])
+                        lagged[k, p, j, a] = s
+                else:
+                    for a in range(3):
+                        lagged[k, p, j, a] = prev_x[p, j, a] if prev_ok[p, j] else np.nan
+            if fpar[F_CONSTRAIN] > 0.5:
+                _constrain(lagged[k, p], prev_pc[p], prev_ok[p], learned[p], bones, fpar[F_TOL],
+                           fpar[F_STIFFNESS], ipar[I_SWEEPS])
+            # remember this tick for the next one's smoothing
+            prev_id[p] = person_ids[p]
+            for j in range(n_joints):
+                prev_ok[p, j] = init[p, j]
+                for a in range(6):
+                    prev_x[p, j, a] = x[p, j, a]
+                    for bb in range(6):
+                        prev_pc[p, j, a, bb] = pc[p, j, a, bb]

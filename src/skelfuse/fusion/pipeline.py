@@ -115,7 +115,12 @@ class Fuser:
             "hist": np.zeros((people, bones, kernel.BINS)),
             "hist_count": np.zeros((people, bones), np.int64),
             "learned": np.zeros((people, bones)),
+            "prev_x": np.zeros((people, joints, 6)),
+            "prev_pc": np.zeros((people, joints, 6, 6)),
+            "prev_ok": np.zeros((people, joints), np.bool_),
+            "prev_id": np.full(people, -1, np.int64),
         }
+        self._previous: FusedFrame | None = None
 
     def learned_bone_lengths(self) -> dict[int, np.ndarray]:
         """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
@@ -129,9 +134,24 @@ class Fuser:
         ``time`` (seconds; each camera's ``time_offset`` already applied by the caller)."""
         raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
-        out, out_ids, _ = self._advance(prepared, store=False)
+        out, out_ids, lagged, lagged_ids, _ = self._advance(prepared, store=False)
         present = out_ids[0] >= 0
-        return FusedFrame(float(time), out[0, present], out_ids[0, present])
+        current = FusedFrame(float(time), out[0, present], out_ids[0, present])
+        if self.config.filter.fixed_lag == 0:
+            return current
+        # one frame of latency: the previous tick, smoothed with this tick's measurements
+        previous, self._previous = self._previous, current
+        if previous is None:
+            return FusedFrame(float("nan"), np.zeros((0, self.skeleton.n_joints, 3)),
+                              np.zeros(0, np.int64))
+        keep = np.isin(lagged_ids[0], previous.person_ids) & (lagged_ids[0] >= 0)
+        return FusedFrame(previous.time, lagged[0, keep], lagged_ids[0, keep])
+
+    def flush(self) -> FusedFrame | None:
+        """With a one-frame fixed lag, the last tick's estimate (unsmoothed: no tick
+        follows it); None when there is none pending. Call at the end of a live session."""
+        previous, self._previous = self._previous, None
+        return previous
 
     # ----- offline ----------------------------------------------------------------------
     def run(self, recording: Recording, *, progress=None) -> PoseSequence:
@@ -144,8 +164,15 @@ class Fuser:
         raw = frames_from_recording(recording, self.calibration, self.config.rate)
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
         smooth = self.config.filter.smooth and self.config.filter.kind == "kalman"
-        out, out_ids, stored = self._advance(prepared, store=smooth, progress=progress)
+        out, out_ids, lagged, lagged_ids, stored = self._advance(prepared, store=smooth,
+                                                                 progress=progress)
         sequence_out = out
+        if self.config.filter.fixed_lag and not smooth and out.shape[0] > 1:
+            # tick k's estimate is the one smoothed at tick k + 1, as step() returns it
+            sequence_out = out.copy()
+            sequence_out[:-1] = lagged[1:]
+            same = lagged_ids[1:] == out_ids[:-1]
+            sequence_out[:-1][~same] = out[:-1][~same]
         if smooth:
             sequence_out = _rts_smooth(out, out_ids, stored,
                                        self.config.filter.motion == "zero-velocity")
@@ -170,6 +197,8 @@ class Fuser:
         joints = self.skeleton.n_joints
         out = np.full((ticks, people, joints, 3), np.nan)
         out_ids = np.full((ticks, people), -1, np.int64)
+        lagged = np.full((ticks, people, joints, 3), np.nan)
+        lagged_ids = np.full((ticks, people), -1, np.int64)
         shape = (ticks, people, joints) if store else (0, people, joints)
         stored = {
             "xs_f": np.zeros((*shape, 6)), "ps_f": np.zeros((*shape, 6, 6)),
@@ -187,11 +216,12 @@ class Fuser:
                 prepared.camera_positions,
                 *self._static["arrays"],
                 **self._state,
-                out=out[part], out_ids=out_ids[part], store=store, **sub,
+                out=out[part], out_ids=out_ids[part], lagged=lagged[part],
+                lagged_ids=lagged_ids[part], store=store, **sub,
             )
             if progress is not None:
                 progress(stop, ticks)
-        return out, out_ids, stored
+        return out, out_ids, lagged, lagged_ids, stored
 
 
 def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
