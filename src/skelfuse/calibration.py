@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .geometry import apply
 from .io.atomic import atomic_write_text
 
 __all__ = ["Calibration", "CameraCalibration", "read_calibration", "write_calibration"]
@@ -44,9 +45,7 @@ class CameraCalibration:
 
     def to_world(self, positions_camera: np.ndarray) -> np.ndarray:
         """Map ``(..., 3)`` camera-frame points to ``(..., 3)`` world-frame points (NaN stays)."""
-        rotation = self.world_from_camera[:3, :3]
-        translation = self.world_from_camera[:3, 3]
-        return positions_camera @ rotation.T + translation
+        return apply(self.world_from_camera, positions_camera)
 
 
 @dataclass(eq=False)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .config import RULES
 from .facing import label_facing, mirrored_by_feet
 from .kalman import inverse3, mahalanobis2, predict, update
 
@@ -31,8 +32,8 @@ N_FLOAT = 19
 I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER = range(7)
 N_INT = 7
 
-RULE_CODES = {"covariance": 0, "sequential": 1, "average": 2, "weighted-average": 3,
-              "best-camera": 4, "extended-best-camera": 5}
+#: Update rule name -> the code the kernel branches on (0 covariance ... 5 extended best).
+RULE_CODES = {name: code for code, name in enumerate(RULES)}
 
 #: Bone-length histogram: 2 mm bins up to 1.2 m.
 BIN = 0.002
@@ -620,7 +621,11 @@ def fuse_ticks(
                         verdict -= 1
                 # a leaky count: evidence against adds, evidence for takes away
                 against_feet[p] = max(0, against_feet[p] + verdict)
-                if against_feet[p] >= ipar[I_FLIP_AFTER]:
+                # a young estimate took its labels from one frame's guess: let it turn sooner
+                needed = ipar[I_FLIP_AFTER]
+                if seen[p, 3] < 30:
+                    needed = max(3, needed // 3)
+                if against_feet[p] >= needed:
                     against_feet[p] = 0
                     for j in range(n_joints):
                         jm = mirror[j]

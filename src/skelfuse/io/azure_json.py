@@ -76,10 +76,6 @@ def azure_to_camera(positions_mm: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
-# Helpers shared by the readers of this package
-
-
-# --------------------------------------------------------------------------------------
 # Structure checks
 
 
