@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .bones import constrain_bones
 from .config import RULES
 from .facing import label_facing, mirrored_by_feet
 from .kalman import inverse3, mahalanobis2, predict, update
@@ -50,42 +51,6 @@ def _keep_best_scored(used, scores_k, body_of_p):
             chosen = c
     for c in range(used.shape[0]):
         used[c] = c == chosen
-
-
-@njit(cache=True)
-def _constrain(positions, covariance, ok, learned, bones, tolerance, stiffness, sweeps):
-    """Bone constraints on one person: ``positions`` ``(J, >=3)`` corrected in place.
-
-    Parents first, a bone outside ``tolerance`` of its learned length is brought inside and
-    pulled ``stiffness`` of the rest of the way to it; its two ends move in proportion to their
-    position variances (from ``covariance`` ``(J, 6, 6)``), so a joint that is only
-    predicted follows a well-seen one. ``sweeps`` passes let neighbouring corrections settle.
-    """
-    for _sweep in range(sweeps):
-        for i in range(bones.shape[0]):
-            a, c = bones[i, 0], bones[i, 1]
-            if learned[i] <= 0.0 or not ok[a] or not ok[c]:
-                continue
-            dx = positions[c, 0] - positions[a, 0]
-            dy = positions[c, 1] - positions[a, 1]
-            dz = positions[c, 2] - positions[a, 2]
-            d = np.sqrt(dx * dx + dy * dy + dz * dz)
-            if d < 1e-9:
-                continue
-            target = min(max(d, learned[i] * (1.0 - tolerance)), learned[i] * (1.0 + tolerance))
-            target += stiffness * (learned[i] - target)
-            if target == d:
-                continue
-            va = covariance[a, 0, 0] + covariance[a, 1, 1] + covariance[a, 2, 2]
-            vc = covariance[c, 0, 0] + covariance[c, 1, 1] + covariance[c, 2, 2]
-            wc = vc / (va + vc) if va + vc > 0 else 0.5
-            step = (target - d) / d
-            positions[c, 0] += wc * step * dx
-            positions[c, 1] += wc * step * dy
-            positions[c, 2] += wc * step * dz
-            positions[a, 0] -= (1.0 - wc) * step * dx
-            positions[a, 1] -= (1.0 - wc) * step * dy
-            positions[a, 2] -= (1.0 - wc) * step * dz
 
 
 @njit(cache=True)
@@ -590,8 +555,8 @@ def fuse_ticks(
                                             / fpar[F_FORGET])
                         for bb in range(hist.shape[2]):
                             hist[p, i, bb] *= keep_share
-                _constrain(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
-                           fpar[F_STIFFNESS], ipar[I_SWEEPS])
+                constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
+                                fpar[F_STIFFNESS], ipar[I_SWEEPS])
             # ---- an estimate whose labels face against its toes for a while is mirrored
             # as a whole (it locked onto a camera that saw the back): swap it
             if fpar[F_AUTO_LABEL] > 0.5:
@@ -691,8 +656,8 @@ def fuse_ticks(
                     for a in range(3):
                         lagged[k, p, j, a] = prev_x[p, j, a] if prev_ok[p, j] else np.nan
             if fpar[F_CONSTRAIN] > 0.5:
-                _constrain(lagged[k, p], prev_pc[p], prev_ok[p], learned[p], bones, fpar[F_TOL],
-                           fpar[F_STIFFNESS], ipar[I_SWEEPS])
+                constrain_bones(lagged[k, p], prev_pc[p], prev_ok[p], learned[p], bones,
+                                fpar[F_TOL], fpar[F_STIFFNESS], ipar[I_SWEEPS])
             # remember this tick for the next one's smoothing
             prev_id[p] = person_ids[p]
             for j in range(n_joints):

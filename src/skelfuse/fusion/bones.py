@@ -1,0 +1,49 @@
+"""The constrain stage: bone lengths held to what was learned for a person (numba).
+
+Lengths are learned by the fusion kernel (the median of a histogram of measured lengths from
+frames where both ends of a bone are tracked); :func:`constrain_bones` corrects one person's
+joint positions towards them, along the hierarchy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["constrain_bones"]
+
+
+@njit(cache=True)
+def constrain_bones(positions, covariance, ok, learned, bones, tolerance, stiffness, sweeps):
+    """Bone constraints on one person: ``positions`` ``(J, >=3)`` corrected in place.
+
+    Parents first, a bone outside ``tolerance`` of its learned length is brought inside and
+    pulled ``stiffness`` of the rest of the way to it; its two ends move in proportion to their
+    position variances (from ``covariance`` ``(J, 6, 6)``), so a joint that is only
+    predicted follows a well-seen one. ``sweeps`` passes let neighbouring corrections settle.
+    """
+    for _sweep in range(sweeps):
+        for i in range(bones.shape[0]):
+            a, c = bones[i, 0], bones[i, 1]
+            if learned[i] <= 0.0 or not ok[a] or not ok[c]:
+                continue
+            dx = positions[c, 0] - positions[a, 0]
+            dy = positions[c, 1] - positions[a, 1]
+            dz = positions[c, 2] - positions[a, 2]
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < 1e-9:
+                continue
+            target = min(max(d, learned[i] * (1.0 - tolerance)), learned[i] * (1.0 + tolerance))
+            target += stiffness * (learned[i] - target)
+            if target == d:
+                continue
+            va = covariance[a, 0, 0] + covariance[a, 1, 1] + covariance[a, 2, 2]
+            vc = covariance[c, 0, 0] + covariance[c, 1, 1] + covariance[c, 2, 2]
+            wc = vc / (va + vc) if va + vc > 0 else 0.5
+            step = (target - d) / d
+            positions[c, 0] += wc * step * dx
+            positions[c, 1] += wc * step * dy
+            positions[c, 2] += wc * step * dz
+            positions[a, 0] -= (1.0 - wc) * step * dx
+            positions[a, 1] -= (1.0 - wc) * step * dy
+            positions[a, 2] -= (1.0 - wc) * step * dz
