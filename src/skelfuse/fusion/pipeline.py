@@ -294,25 +294,22 @@ def _to_pose_sequence(times: np.ndarray, out: np.ndarray, out_ids: np.ndarray,
 def _constrain_sequence(positions: np.ndarray, skeleton: SkeletonDefinition, constraints
                         ) -> np.ndarray:
     """Bone constraints on a whole smoothed sequence ``(T, P, J, 3)``: each person's bone
-    lengths are the median over the sequence; each bone is clipped to the tolerance and pulled
-    ``stiffness`` of the way to that length, parents first, both ends moving equally."""
+    lengths are the median over the sequence, and every frame goes through the kernel's own
+    correction (:func:`~skelfuse.fusion.bones.constrain_bones`) with both ends of a bone
+    weighted equally."""
+    from .bones import constrain_bones
+
     out = positions.copy()
-    lengths = np.linalg.norm(out[:, :, skeleton.bones[:, 1]] - out[:, :, skeleton.bones[:, 0]],
-                             axis=-1)  # (T, P, bones)
+    bones = skeleton.bones.astype(np.int64)
+    lengths = np.linalg.norm(out[:, :, bones[:, 1]] - out[:, :, bones[:, 0]], axis=-1)
     with np.errstate(all="ignore"):
-        learned = np.nanmedian(lengths, axis=0)  # (P, bones)
-    for _ in range(constraints.sweeps):
-        for i, (parent, child) in enumerate(skeleton.bones):
-            bone = out[:, :, child] - out[:, :, parent]
-            length = np.linalg.norm(bone, axis=-1)
-            target = np.clip(length, learned[:, i] * (1 - constraints.tolerance),
-                             learned[:, i] * (1 + constraints.tolerance))
-            target = target + constraints.stiffness * (learned[:, i] - target)
-            with np.errstate(all="ignore"):
-                step = np.where(length > 1e-9, (target - length) / length, 0.0)
-            step = np.nan_to_num(step)[..., None] * bone
-            out[:, :, child] += 0.5 * step
-            out[:, :, parent] -= 0.5 * step
+        learned = np.nan_to_num(np.nanmedian(lengths, axis=0))  # (P, bones); 0: not learned
+    ok = np.isfinite(out).all(axis=-1)
+    equal = np.broadcast_to(np.eye(6), (skeleton.n_joints, 6, 6))
+    for k in range(out.shape[0]):
+        for p in range(out.shape[1]):
+            constrain_bones(out[k, p], equal, ok[k, p], learned[p], bones,
+                            constraints.tolerance, constraints.stiffness, constraints.sweeps)
     return out
 
 
