@@ -232,9 +232,6 @@ class ConstraintConfig:
     #: Within the tolerance, pull each bone this fraction of the way to its learned length
     #: every frame (0: only clip to the tolerance, as the thesis did; 1: rigid bones).
     stiffness: float = 0.8
-    #: Old evidence of a bone's length fades with this time constant, seconds (0: never), so
-    #: a tracker that settles into a person's proportions is followed.
-    forget: float = 0.0
     #: Passes over the skeleton per frame: correcting one bone nudges its neighbours, so a
     #: few passes let the corrections settle.
     sweeps: int = 3
@@ -246,7 +243,6 @@ class ConstraintConfig:
         if self.min_samples < 1 or self.update_every < 1 or self.sweeps < 0:
             raise InputError("constraints.min_samples and update_every must be at least 1, "
                              "sweeps at least 0")
-        _non_negative("constraints.forget", self.forget)
 
 
 @dataclass(frozen=True)

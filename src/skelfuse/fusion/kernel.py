@@ -27,8 +27,8 @@ from .kalman import inverse3, mahalanobis2, predict, update
 # indices into the float parameter vector
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
 F_RAY, F_BEST_W, F_OTHER_W, F_TOL, F_CONSTRAIN, F_ZERO_VEL, F_AUTO_LABEL = 6, 7, 8, 9, 10, 11, 12
-F_VEL_VAR, F_STIFFNESS, F_FORGET, F_MAX_VAR, F_SOFT, F_ROBUST = 13, 14, 15, 16, 17, 18
-N_FLOAT = 19
+F_VEL_VAR, F_STIFFNESS, F_MAX_VAR, F_SOFT, F_ROBUST = 13, 14, 15, 16, 17
+N_FLOAT = 18
 # indices into the integer parameter vector
 I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER = range(7)
 N_INT = 7
@@ -549,12 +549,6 @@ def fuse_ticks(
                             if run >= 0.5 * total:
                                 learned[p, i] = (bb + 0.5) * BIN
                                 break
-                    if periodic and fpar[F_FORGET] > 0.0:
-                        # old evidence fades (time constant ``forget`` seconds)
-                        keep_share = np.exp(-ipar[I_UPDATE_EVERY] * max(dt_person[p], 0.0)
-                                            / fpar[F_FORGET])
-                        for bb in range(hist.shape[2]):
-                            hist[p, i, bb] *= keep_share
                 constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
                                 fpar[F_STIFFNESS], ipar[I_SWEEPS])
             # ---- an estimate whose labels face against its toes for a while is mirrored

@@ -103,7 +103,7 @@ class Fuser:
             "last_time": np.zeros(people),
             "reject": np.zeros((people, joints), np.int64),
             "person_ids": np.full(people, -1, np.int64),
-            "counters": np.zeros(2, np.int64),
+            "counters": np.zeros(1, np.int64),  # the next person id
             "assoc": np.full((people, cams), -1, np.int64),
             "last_seen": np.zeros(people),
             "flags": np.zeros((people, cams, pairs), np.bool_),
@@ -262,7 +262,6 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     fpar[kernel.F_AUTO_LABEL] = float(config.labels.auto)
     fpar[kernel.F_VEL_VAR] = 1.0
     fpar[kernel.F_STIFFNESS] = config.constraints.stiffness
-    fpar[kernel.F_FORGET] = config.constraints.forget
     fpar[kernel.F_MAX_VAR] = 3.0 * filt.max_uncertainty**2
     fpar[kernel.F_SOFT] = float(config.rule.soft_inferred)
     fpar[kernel.F_ROBUST] = config.outliers.soft_gate if config.outliers.enabled else 1e300
