@@ -59,15 +59,16 @@ def one(clip: str, rig: str, seed: int, rules: bool) -> dict:
     truth = recording.truth
     fused = fuse_recording(recording)
     result = evaluate(fused, truth)
-    base = {k: evaluate(v, truth) for k, v in baselines(recording).items()}
-    weighted = baselines(recording)["confidence-weighted average"]
+    candidates = baselines(recording)
+    base = {k: evaluate(v, truth) for k, v in candidates.items()}
+    weighted = candidates["confidence-weighted average"]
     base["Holt"] = evaluate(smooth_pose_sequence(weighted, "holt"), truth)
     base["One Euro"] = evaluate(smooth_pose_sequence(weighted, "one-euro"), truth)
     thesis = FusionConfig().with_changes(rule={"rule": "best-camera"})
     base["thesis Kalman best-camera"] = evaluate(fuse_recording(recording, config=thesis), truth)
     best_name = next(k for k in base if k.startswith("best camera"))
     best = base[best_name]
-    same = evaluate(on_frames_of(fused, baselines(recording)[best_name]), truth)
+    same = evaluate(on_frames_of(fused, candidates[best_name]), truth)
     smoothed = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
         filter={"smooth": True})), truth)
     row = {

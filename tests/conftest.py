@@ -27,6 +27,27 @@ def shared_data() -> Path:
     return shared()
 
 
+def assert_input_error(read, path: Path, *patterns: str, frame: int | None = None,
+                       line: int | None = None) -> None:
+    """``read(path)`` raises one line of InputError naming ``path`` (and line/frame) and
+    matching every regular expression in ``patterns``."""
+    import re
+
+    from skelfuse.errors import InputError
+
+    with pytest.raises(InputError) as caught:
+        read(str(path))
+    message = str(caught.value)
+    assert message.startswith(str(path)), message
+    assert "\n" not in message
+    if frame is not None:
+        assert f"frame {frame}:" in message, message
+    if line is not None:
+        assert f"line {line}:" in message, message
+    for pattern in patterns:
+        assert re.search(pattern, message), message
+
+
 def make_stream(
     name: str = "cam",
     n_frames: int = 5,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from conftest import assert_input_error
 from skelfuse.errors import InputError
 from skelfuse.io import azure_csv, azure_json, detect_format, read_file
 from skelfuse.skeletons import AZURE_KINECT
@@ -176,15 +176,7 @@ def test_csv_sniff():
 
 
 def csv_error(path: Path, *patterns: str, line: int | None = None) -> None:
-    with pytest.raises(InputError) as caught:
-        azure_csv.read(str(path), None)
-    message = str(caught.value)
-    assert message.startswith(str(path)), message
-    assert "\n" not in message
-    if line is not None:
-        assert f"line {line}:" in message, message
-    for pattern in patterns:
-        assert re.search(pattern, message), message
+    assert_input_error(lambda p: azure_csv.read(p, None), path, *patterns, line=line)
 
 
 def test_csv_truncated_last_row(tmp_path):
@@ -386,17 +378,8 @@ def test_json_sniff():
 
 
 def json_error(path: Path, *patterns: str, frame: int | None = None, line: int | None = None):
-    with pytest.raises(InputError) as caught:
-        azure_json.read(str(path), None)
-    message = str(caught.value)
-    assert message.startswith(str(path)), message
-    assert "\n" not in message
-    if frame is not None:
-        assert f"frame {frame}:" in message, message
-    if line is not None:
-        assert f"line {line}:" in message, message
-    for pattern in patterns:
-        assert re.search(pattern, message), message
+    assert_input_error(lambda p: azure_json.read(p, None), path, *patterns, frame=frame,
+                       line=line)
 
 
 def test_json_truncated(tmp_path):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from skelfuse.errors import InputError
+from conftest import assert_input_error
 from skelfuse.io import detect_format, nwucla, read_file
 from skelfuse.skeletons import KINECT_V1
 
@@ -125,17 +124,7 @@ def test_sniff():
 
 
 def ucla_error(path: Path, *patterns: str, frame: int | None = None, line: int | None = None):
-    with pytest.raises(InputError) as caught:
-        nwucla.read(str(path), None)
-    message = str(caught.value)
-    assert message.startswith(str(path)), message
-    assert "\n" not in message
-    if frame is not None:
-        assert f"frame {frame}:" in message, message
-    if line is not None:
-        assert f"line {line}:" in message, message
-    for pattern in patterns:
-        assert re.search(pattern, message), message
+    assert_input_error(lambda p: nwucla.read(p, None), path, *patterns, frame=frame, line=line)
 
 
 def test_truncated(tmp_path):
