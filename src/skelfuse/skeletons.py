@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from types import MappingProxyType
 
 import numpy as np
 
@@ -31,6 +32,7 @@ __all__ = [
     "JointMapping",
     "SkeletonDefinition",
     "get_skeleton",
+    "group_values",
     "joint_mapping",
     "map_joints",
     "skeleton_for_joint_names",
@@ -38,6 +40,16 @@ __all__ = [
 
 #: Joint groups, used for per-group process noise and per-group reports.
 JOINT_GROUPS = ("torso", "head", "arm", "hand", "leg", "foot")
+
+
+def group_values(**values: float) -> MappingProxyType:
+    """A read-only value per joint group (every one of :data:`JOINT_GROUPS`), for
+    per-group parameters such as noise factors."""
+    missing = set(JOINT_GROUPS) - set(values)
+    unknown = set(values) - set(JOINT_GROUPS)
+    if missing or unknown:
+        raise ValueError(f"joint groups: missing {sorted(missing)}, unknown {sorted(unknown)}")
+    return MappingProxyType(dict(values))
 
 
 def _normalise(name: str) -> str:

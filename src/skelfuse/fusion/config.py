@@ -16,6 +16,7 @@ from typing import Any
 
 from ..errors import InputError
 from ..skeletons import JOINT_GROUPS
+from ..skeletons import group_values as _groups
 
 __all__ = [
     "FILTERS",
@@ -39,12 +40,6 @@ RULES = ("covariance", "sequential", "average", "weighted-average", "best-camera
 FILTERS = ("kalman", "none", "holt", "one-euro")
 MOTION_MODELS = ("constant-velocity", "zero-velocity")
 
-
-def _groups(**values: float) -> MappingProxyType:
-    missing = set(JOINT_GROUPS) - set(values)
-    if missing:
-        raise ValueError(f"missing joint groups {sorted(missing)}")
-    return MappingProxyType(dict(values))
 
 
 @dataclass(frozen=True)

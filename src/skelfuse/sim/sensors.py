@@ -16,12 +16,10 @@ from types import MappingProxyType
 
 from ..errors import InputError
 from ..skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2, SkeletonDefinition
+from ..skeletons import group_values as _groups
 
 __all__ = ["SENSORS", "ErrorModel", "SensorModel", "get_sensor"]
 
-
-def _groups(**scales: float) -> MappingProxyType:
-    return MappingProxyType(dict(scales))
 
 
 @dataclass(frozen=True)
