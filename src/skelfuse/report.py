@@ -108,9 +108,8 @@ def pose_sequence_from_stream(
 
 def _single_camera_csv(path: str, read_csv):
     """The CSV's streams, refusing per-camera observations (a ``camera`` column)."""
-    from .io._text import read_text
-
-    first = read_text(path).split("\n", 1)[0]
+    with open(path, "rb") as f:  # detect_format has already read it, so it opens
+        first = f.readline().decode("utf-8", "replace")
     columns = [c.strip().lower() for c in first.split(",")]
     streams = read_csv(path)
     if "camera" in columns:
