@@ -184,8 +184,8 @@ def test_fuse_without_a_calibration_calibrates_first_and_says_so(tmp_path, capsy
     out = tmp_path / "fused.csv"
     assert main(["fuse", f"master={master}", f"sub={sub}", "-o", str(out)]) == 0
     captured = capsys.readouterr()
-    assert "no calibration given: calibrated from the skeletons" in captured.err
-    assert "sub" in captured.err and " mm" in captured.err
+    assert "no calibration given: calibrated from the skeletons first" in captured.err
+    assert "verdict good" in captured.err and "master-sub" in captured.err
     rows = out.read_text().splitlines()
     assert len(rows) > 1336 * 30
 
@@ -219,10 +219,12 @@ def test_calibrate_writes_a_calibration_fuse_accepts(tmp_path, capsys):
     calib = tmp_path / "calib.json"
     assert main(["calibrate", f"master={master}", f"sub={sub}", "-o", str(calib)]) == 0
     out = capsys.readouterr().out
-    assert "sub: median residual" in out and "master: the reference" in out
+    assert "verdict: good" in out and "pair master-sub" in out
     data = json.loads(calib.read_text())
     assert set(data["cameras"]) == {"master", "sub"}
-    assert data["cameras"]["master"]["world_from_camera"] == np.eye(4).tolist()
+    assert data["reference"] == "master" and data["floor"]["normal"] == [0.0, 1.0, 0.0]
+    assert data["quality"]["verdict"] == "good"
+    assert 20 < data["quality"]["pairs"]["master-sub"]["median_mm"] < 35
     assert main(["fuse", f"master={master}", f"sub={sub}", "--calibration", str(calib),
                  "-o", str(tmp_path / "f.csv")]) == 0
     assert "calibrated from the skeletons" not in capsys.readouterr().err

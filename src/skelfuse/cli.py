@@ -119,14 +119,12 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
     result = fuse_files(args.inputs, args.output, calibration=args.calibration, config=config,
                         progress=_progress_printer())
     if result.calibrated_here:
-        residuals = ", ".join(
-            f"{name} {cam.extra['residual_median_mm']:.0f} mm"
-            + (" (mirrored)" if cam.extra.get("mirrored") else "")
-            for name, cam in result.calibration.cameras.items()
-            if "residual_median_mm" in cam.extra)
-        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons "
-              f"(robust Kabsch to {result.calibration.extra['reference']}; median residual "
-              f"{residuals})", file=sys.stderr)
+        quality = result.calibration.extra["quality"]
+        residuals = ", ".join(f"{pair} {entry['median_mm']} mm"
+                              for pair, entry in quality["pairs"].items())
+        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons first "
+              f"(verdict {quality['verdict']}; pair residual medians {residuals}; save one "
+              "with skelfuse calibrate)", file=sys.stderr)
     estimate = result.estimate
     frames = estimate.timestamps.size
     rate = frames / result.seconds if result.seconds > 0 else float("inf")
@@ -138,22 +136,56 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _takes(inputs: list[str], by_stem: bool) -> list[list[str]]:
+    """Inputs grouped into takes of one rig: a camera named twice starts a new take.
+
+    With ``by_stem`` a file's camera is the last ``_`` part of its name (``a01_s01_e00_v01``
+    is camera ``v01`` of take ``a01_s01_e00``), as the Northwestern-UCLA files are named.
+    """
+    import os
+
+    from .errors import InputError
+    from .io import parse_input
+
+    takes: dict[str, list[str]] = {}
+    order: list[list[str]] = []
+    counts: dict[str, int] = {}
+    for spec in inputs:
+        name, path = parse_input(spec)
+        stem = os.path.splitext(os.path.basename(path))[0]
+        if by_stem and name is None:
+            take, _, name = stem.rpartition("_")
+            if not take:
+                raise InputError("--takes needs file names like TAKE_CAMERA", path)
+            takes.setdefault(take, []).append(f"{name}={path}")
+            continue
+        camera = name or stem
+        index = counts.get(camera, 0)
+        counts[camera] = index + 1
+        while len(order) <= index:
+            order.append([])
+        order[index].append(f"{camera}={path}" if name is None else spec)
+    return list(takes.values()) if by_stem else order
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import kabsch_calibration
+    from .calibrate import calibrate
+    from .calibrate.quality import format_report
     from .calibration import write_calibration
     from .io import read_recording
 
-    calibration = kabsch_calibration(read_recording(args.inputs), args.reference)
+    groups = _takes(args.inputs, args.takes)
+    recordings = [read_recording(group) for group in groups]
+    calibration = calibrate(recordings, args.reference, time_offsets=not args.no_time_offsets)
     write_calibration(calibration, args.output)
-    reference = calibration.extra["reference"]
-    for name, camera in calibration.cameras.items():
-        if name == reference:
-            print(f"  {name}: the reference (its frame is the world frame)")
-        else:
-            mirrored = ", labels mirrored (it sees the back)" if camera.extra["mirrored"] else ""
-            print(f"  {name}: median residual {camera.extra['residual_median_mm']:.1f} mm"
-                  f"{mirrored}")
-    print(f"wrote {args.output} (robust Kabsch of each camera onto {reference})")
+    quality = calibration.extra["quality"]
+    offsets = {name: cam.time_offset for name, cam in calibration.cameras.items()}
+    takes = f", {len(recordings)} takes" if len(recordings) > 1 else ""
+    print(f"calibrated {len(calibration.cameras)} cameras from the skeletons{takes} in "
+          f"{calibration.extra['seconds']:.1f} s (reference {calibration.extra['reference']}; "
+          f"floor from the {calibration.extra['floor_method']}); residuals:")
+    print(format_report(quality, offsets if len(recordings) == 1 else None))
+    print(f"wrote {args.output}")
     return EXIT_OK
 
 
@@ -260,14 +292,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     calibrate = commands.add_parser(
         "calibrate", help="each camera's pose from the user's own skeleton",
-        description="Calibrate cameras from the skeletons they share: a robust rigid fit of "
-        "every camera onto the reference on joints both track (a camera seeing the back is "
-        "tried mirrored too). Writes the calibration JSON of INTERFACES.md.",
+        description="Calibrate cameras from one person walking around where they can see "
+        "them: clock offsets from the motion, each pair by RANSAC over frames (a camera "
+        "seeing the back is read mirrored), all cameras refined together, then the floor. "
+        "Writes the calibration JSON of INTERFACES.md with a quality report, and prints it. "
+        "Several takes of one fixed rig calibrate together: name a camera again "
+        "(v1=a.json v2=b.json v1=c.json v2=d.json) or use --takes.",
     )
     calibrate.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
     calibrate.add_argument("-o", "--output", required=True, metavar="CALIB.json")
     calibrate.add_argument("--reference", metavar="NAME",
-                           help="the camera whose frame is the world (default: the first)")
+                           help="the camera whose clock is the world clock and whose heading "
+                           "is the world's z axis (default: the first)")
+    calibrate.add_argument("--no-time-offsets", action="store_true",
+                           help="trust the timestamps (hardware-synchronised cameras)")
+    calibrate.add_argument("--takes", action="store_true",
+                           help="inputs are takes of one rig named TAKE_CAMERA "
+                           "(a01_s01_e00_v01.json: camera v01 of take a01_s01_e00)")
     calibrate.set_defaults(run=_cmd_calibrate)
 
     config = commands.add_parser("config", help="print fusion parameters as TOML")

@@ -38,10 +38,10 @@ def fuse_files(
 
     The calibration comes from ``calibration`` (a JSON file), else from the inputs (a
     simulated recording carries its own), else it is computed from the skeletons
-    (:func:`skelfuse.calibrate.kabsch_calibration`), which ``calibrated_here`` reports.
+    (:func:`skelfuse.calibrate.calibrate`), which ``calibrated_here`` reports.
     The output is the fused-skeleton CSV (INTERFACES.md): world frame, metres.
     """
-    from ..calibrate import kabsch_calibration
+    from ..calibrate import calibrate, kabsch_calibration
     from ..io import read_recording
     from ..io.csv import write_fused_csv
     from .pipeline import fuse_recording
@@ -59,9 +59,11 @@ def fuse_files(
             cal.camera(name, path)
     elif recording.calibration is not None:
         cal = recording.calibration
+    elif len(recording.cameras) > 1:
+        cal = calibrate(recording)
+        calibrated_here = True
     else:
-        cal = kabsch_calibration(recording)
-        calibrated_here = len(recording.cameras) > 1
+        cal = kabsch_calibration(recording)  # one camera: its frame is the world
     if len(recording.cameras) == 0:
         raise InputError("no cameras in the inputs")
     start = time.perf_counter()

@@ -79,7 +79,8 @@ def simulate(
     Parameters
     ----------
     motion:
-        A BVH path or shipped clip name, or one per person.
+        A BVH path, shipped clip name or loaded :class:`~skelfuse.sim.retarget.MotionClip`
+        (e.g. from :func:`~skelfuse.sim.chain.chain_motion`), or one per person.
     rig:
         A rig preset or ``random:SEED`` (see :mod:`skelfuse.sim.rigs`).
     people:
@@ -88,16 +89,22 @@ def simulate(
     errors:
         Error model to use instead of the sensor preset's (e.g. ``without_errors()``).
     """
-    from .retarget import load_motion
+    from .retarget import MotionClip, load_motion
 
     model = get_sensor(sensor)
     if not isinstance(seed, int) or seed < 0:
         raise InputError(f"the seed must be a whole number, 0 or more, got {seed!r}")
-    clips = [motion] if isinstance(motion, str | os.PathLike) else list(motion)
+    clips = [motion] if isinstance(motion, str | os.PathLike | MotionClip) else list(motion)
     if people < 1:
         raise InputError(f"people must be at least 1, got {people}")
     clips = (clips * people)[:people]
-    loaded = [load_motion(clip, skeleton=model.skeleton.name, rate=model.rate) for clip in clips]
+    loaded = [clip if isinstance(clip, MotionClip) else
+              load_motion(clip, skeleton=model.skeleton.name, rate=model.rate) for clip in clips]
+    for clip in loaded:
+        if clip.skeleton.name != model.skeleton.name or abs(clip.rate - model.rate) > 1e-6:
+            raise InputError(f"motion {clip.name!r} is {clip.skeleton.title} at {clip.rate:g} "
+                             f"Hz; the {model.title} needs {model.skeleton.title} at "
+                             f"{model.rate:g} Hz")
     frames = min(len(c.timestamps) for c in loaded)
     root = model.skeleton.root
     truth = np.full((frames, people, model.skeleton.n_joints, 3), np.nan)

@@ -1,0 +1,126 @@
+"""The floor, and the world frame it defines.
+
+The feet rest on the floor while they stand: the foot joints of the consensus skeleton, at
+ticks where they are nearly still, lie on a plane parallel to it. The plane is fitted robustly
+(RANSAC over point triples, then least squares on the inliers by SVD). When the feet are too
+few, or stood in too small an area to orient a plane, the body's own vertical (pelvis to head,
+averaged) stands in for the floor normal.
+
+The world frame (INTERFACES.md): y up along the floor normal with the floor (the standing foot
+joints) at y = 0; origin on the floor under the centre of the walked area; z along the
+reference camera's viewing direction levelled onto the floor, x = y × z (right-handed, as the
+Kinect camera frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..skeletons import SkeletonDefinition
+
+__all__ = ["Floor", "fit_floor", "world_frame"]
+
+#: Foot joints slower than this (m/s) are standing.
+STANCE_SPEED = 0.25
+#: Plane inlier distance, metres.
+PLANE_TOLERANCE = 0.025
+#: The standing feet must spread at least this far (m, second principal axis) to give a plane.
+MIN_SPREAD = 0.15
+
+
+@dataclass
+class Floor:
+    """A floor estimate in the reference camera's frame.
+
+    ``normal`` (unit, pointing up) and ``point`` (on the plane), ``method`` ``"feet"`` or
+    ``"body"``, ``points`` standing-foot samples used, ``rms_mm`` their distance from the plane.
+    """
+
+    normal: np.ndarray
+    point: np.ndarray
+    method: str
+    points: int
+    rms_mm: float
+
+
+def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    centre = points.mean(axis=0)
+    _, singular, vt = np.linalg.svd(points - centre, full_matrices=False)
+    return vt[2], centre, singular / np.sqrt(len(points))
+
+
+def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefinition,
+              rng: np.random.Generator) -> Floor:
+    """Floor from ``(K, J, 3)`` consensus joints (reference frame, metres) at ``(K,)`` s."""
+    groups = np.array(skeleton.groups)
+    feet = np.flatnonzero(groups == "foot")
+    head = np.flatnonzero(groups == "head")
+    root = skeleton.root
+    up_body = np.nanmedian(consensus[:, head].mean(axis=1) - consensus[:, root], axis=0) \
+        if head.size else np.array([0.0, 1.0, 0.0])
+    if not np.isfinite(up_body).all() or np.linalg.norm(up_body) < 1e-6:
+        up_body = np.array([0.0, 1.0, 0.0])
+    up_body = up_body / np.linalg.norm(up_body)
+    points = np.zeros((0, 3))
+    if feet.size and len(times) > 2:
+        step = np.diff(times)[:, None]
+        speed = np.linalg.norm(np.diff(consensus[:, feet], axis=0), axis=-1) / step
+        still = np.zeros((len(times), feet.size), bool)
+        still[1:-1] = (speed[1:] < STANCE_SPEED) & (speed[:-1] < STANCE_SPEED)
+        points = consensus[:, feet][still]
+        points = points[np.isfinite(points).all(axis=1)]
+    if len(points) >= 30:
+        best, best_count = None, -1
+        for _ in range(200):
+            triple = points[rng.choice(len(points), 3, replace=False)]
+            normal = np.cross(triple[1] - triple[0], triple[2] - triple[0])
+            length = np.linalg.norm(normal)
+            if length < 1e-9:
+                continue
+            normal /= length
+            count = int((np.abs((points - triple[0]) @ normal) < PLANE_TOLERANCE).sum())
+            if count > best_count:
+                best, best_count = (normal, triple[0]), count
+        if best is not None:
+            inliers = points[np.abs((points - best[1]) @ best[0]) < PLANE_TOLERANCE]
+            if len(inliers) >= 30:
+                normal, centre, spread = _plane(inliers)
+                if spread[1] >= MIN_SPREAD and abs(normal @ up_body) > 0.8:
+                    if normal @ up_body < 0:
+                        normal = -normal
+                    rms = float(np.sqrt(np.mean(((inliers - centre) @ normal) ** 2)))
+                    return Floor(normal, centre, "feet", len(inliers), 1000 * rms)
+    # the body's vertical; the floor through the lowest feet
+    heights = consensus[:, feet].reshape(-1, 3) @ up_body if feet.size else np.zeros(1)
+    heights = heights[np.isfinite(heights)]
+    low = float(np.percentile(heights, 5)) if heights.size else 0.0
+    return Floor(up_body, up_body * low, "body", len(points), float("nan"))
+
+
+def world_frame(floor: Floor, consensus: np.ndarray, root: int) -> np.ndarray:
+    """``(4, 4)`` world_from_reference: y up from the floor, origin on the floor under the
+    centre of the walked area, z the reference camera's heading levelled."""
+    y = floor.normal / np.linalg.norm(floor.normal)
+    forward = np.array([0.0, 0.0, 1.0])  # the reference camera's viewing direction
+    z = forward - (forward @ y) * y
+    if np.linalg.norm(z) < 0.1:  # looking straight down: take its up axis instead
+        z = np.array([0.0, 1.0, 0.0]) - y[1] * y
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    rotation = np.vstack([x, y, z])  # rows: world axes in the reference frame
+    path = consensus[:, root]
+    path = path[np.isfinite(path).all(axis=1)]
+    if len(path):
+        local = (path - floor.point) @ rotation.T
+        low, high = np.percentile(local, 5, axis=0), np.percentile(local, 95, axis=0)
+        centre_local = (low + high) / 2
+        centre_local[1] = 0.0
+        origin = floor.point + centre_local @ rotation
+    else:
+        origin = floor.point
+    out = np.eye(4)
+    out[:3, :3] = rotation
+    out[:3, 3] = -rotation @ origin
+    return out

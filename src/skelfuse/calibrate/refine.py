@@ -1,0 +1,163 @@
+"""Every camera at once: a robust generalised Procrustes refinement of the rig.
+
+Pairwise fits chained into a tree put every camera in the reference camera's frame, but each
+link's error adds up along the chain and one pair's noise is never checked against the others.
+The refinement instead fits each camera to the consensus of all the others, tick by tick and
+joint by joint (generalised Procrustes analysis, Gower 1975, with the reference camera held
+fixed), so every overlapping pair contributes and a camera that never shares a frame with the
+reference calibrates through the cameras it does share frames with.
+
+Per tick, each camera's left/right labels are taken in whichever way agrees with the cameras
+already placed (the most-tracking cameras first). Points far from the consensus lose weight
+(Tukey's biweight on the residual), so glitches and wrong joints do not drag the fit.
+
+Depth trackers report joints on the body's visible surface, nearer the camera than the joint
+centre, so two cameras facing each other disagree by twice that depth. ``ray_bias`` (metres
+along each camera's viewing ray) undoes such a bias before the fit; the caller searches it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import apply
+from .pairs import batched_kabsch, row_median
+
+__all__ = ["Refined", "refine_rig"]
+
+#: Tukey's biweight cut-off, in robust standard deviations of the residuals.
+TUKEY = 4.685
+
+
+@dataclass
+class Refined:
+    """The refined rig.
+
+    Attributes
+    ----------
+    poses:
+        ``(C, 4, 4)`` reference-camera frame from each camera's frame.
+    ray_bias:
+        Metres each report is moved away from its camera along the viewing ray.
+    world:
+        ``(C, K, J, 3)`` each camera's labelled, bias-corrected points in the reference
+        frame (NaN where absent).
+    crossed:
+        ``(C, K)`` bool: the camera's labels were swapped at that tick to agree.
+    weights:
+        ``(C, K, J)`` the final robust weight of each point (0 for absent or rejected).
+    spread:
+        Median distance (m) of the points from the other cameras' consensus.
+    cost:
+        Mean squared distance (m²) of the points within 3 robust σ of that consensus: what a
+        search over ``ray_bias`` minimises.
+    """
+
+    poses: np.ndarray
+    ray_bias: float
+    world: np.ndarray
+    crossed: np.ndarray
+    weights: np.ndarray
+    spread: float = float("nan")
+    cost: float = float("nan")
+
+    def consensus(self, leave_out: int | None = None) -> np.ndarray:
+        """``(K, J, 3)`` weighted mean of the cameras' points (NaN where none), optionally
+        without camera ``leave_out``."""
+        w = self.weights.copy()
+        if leave_out is not None:
+            w[leave_out] = 0.0
+        return _weighted_mean(self.world, w)
+
+
+def _weighted_mean(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    total = weights.sum(axis=0)
+    summed = np.einsum("ckj,ckjx->kjx", weights, np.nan_to_num(points))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total[..., None] > 0, summed / total[..., None], np.nan)
+
+
+def _label(points: np.ndarray, crossed: np.ndarray, mirror: np.ndarray) -> np.ndarray:
+    return np.where(crossed[:, None, None], points[:, mirror], points)
+
+
+def refine_rig(
+    positions: np.ndarray,
+    poses: np.ndarray,
+    mirror: np.ndarray,
+    reference: int,
+    *,
+    iterations: int = 12,
+    ray_bias: float = 0.0,
+) -> Refined:
+    """Refine ``(C, 4, 4)`` initial ``poses`` from ``(C, K, J, 3)`` camera-frame points.
+
+    ``positions`` holds every camera's tracked joints at the same ``K`` world times (NaN where
+    absent); ``mirror`` ``(J,)`` maps each joint to its left/right counterpart; every report
+    is moved ``ray_bias`` metres away from its camera first.
+    """
+    cams = positions.shape[0]
+    poses = poses.copy()
+    depth = np.linalg.norm(positions, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rays = positions / depth
+    present = np.isfinite(positions[..., 0])
+    counts = present.sum(axis=(1, 2))
+    order = np.argsort(-counts, kind="stable")
+    weights = present.astype(float)
+    bias = ray_bias
+    spread = cost = float("nan")
+    crossed = np.zeros(positions.shape[:2], bool)
+    world = np.full_like(positions, np.nan)
+    for iteration in range(iterations):
+        corrected = positions + bias * rays
+        raw_world = np.stack([apply(poses[c], corrected[c]) for c in range(cams)])
+        # labels: each camera, most-tracking first, agrees with those already placed
+        total = np.zeros(positions.shape[1:3])
+        summed = np.zeros(positions.shape[1:])
+        for c in order:
+            mean = np.where(total[..., None] > 0, summed / np.maximum(total, 1e-12)[..., None],
+                            np.nan)
+            straight = row_median(np.linalg.norm(raw_world[c] - mean, axis=-1))
+            swapped = row_median(np.linalg.norm(raw_world[c][:, mirror] - mean, axis=-1))
+            crossed[c] = np.nan_to_num(swapped, nan=np.inf) < np.nan_to_num(straight, nan=np.inf)
+            world[c] = _label(raw_world[c], crossed[c], mirror)
+            w = np.isfinite(world[c][..., 0]).astype(float)
+            total += w
+            summed += w[..., None] * np.nan_to_num(world[c])
+        presence = np.isfinite(world[..., 0]).astype(float)
+        # robust weights from each point's distance to the consensus of the other cameras
+        residual = np.full(positions.shape[:3], np.nan)
+        for c in range(cams):
+            others = _weighted_mean(world, np.where(np.arange(cams)[:, None, None] == c, 0.0,
+                                                    presence))
+            residual[c] = np.linalg.norm(world[c] - others, axis=-1)
+        finite = np.isfinite(residual)
+        if not finite.any():
+            break
+        spread = float(np.median(residual[finite]))
+        sigma = 1.4826 * spread + 1e-4
+        kept = residual[finite][residual[finite] < 3 * sigma]
+        cost = float(np.mean(kept**2)) if kept.size else float("nan")
+        u = np.where(finite, residual / (TUKEY * sigma), np.inf)
+        weights = np.where(u < 1, (1 - u**2) ** 2, 0.0)
+        # each camera onto the others' consensus
+        changed = 0.0
+        for c in range(cams):
+            if c == reference:
+                continue
+            others = _weighted_mean(world, np.where(np.arange(cams)[:, None, None] == c, 0.0,
+                                                    weights))
+            source = _label(corrected[c], crossed[c], mirror)
+            w = weights[c] * np.isfinite(others[..., 0])
+            if w.sum() < 10:
+                continue
+            fit = batched_kabsch(source.reshape(1, -1, 3), others.reshape(1, -1, 3),
+                                 np.nan_to_num(w.reshape(1, -1)))[0]
+            changed = max(changed, float(np.abs(fit - poses[c]).max()))
+            poses[c] = fit
+        if changed < 1e-6 and iteration > 2:
+            break
+    return Refined(poses, float(bias), world, crossed, weights, spread, cost)

@@ -1,0 +1,286 @@
+"""Calibrate a rig from one person moving around in it: :func:`calibrate`.
+
+1. **Tracks**: each camera's best-tracked person, tracked joints only (:mod:`.tracks`).
+2. **Clock offsets**: candidates from the correlation of motion signals (:mod:`.timing`);
+   per pair the candidate whose spatial fit explains the joints best wins and is refined to a
+   fraction of a frame; pairwise offsets are made consistent by least squares.
+3. **Pairs**: RANSAC over frames with per-frame left/right labelling (:mod:`.pairs`), then a
+   spanning tree of the best-supported pairs gives every camera an initial pose.
+4. **Refinement** of all cameras at once (:mod:`.refine`), and a last sub-frame correction
+   of each clock offset against the consensus.
+5. **Floor and world frame** (:mod:`.floor`), and the **quality report** (:mod:`.quality`).
+
+Several *takes* of one fixed rig (the same cameras, recorded separately, such as the
+Northwestern-UCLA triplets) calibrate together: the poses are shared, each take has its own
+clock offsets.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..calibration import Calibration, CameraCalibration
+from ..errors import InputError
+from ..geometry import compose, invert
+from ..recording import Recording
+from .floor import fit_floor, world_frame
+from .pairs import PairFit, fit_pair, pair_residual, row_median
+from .quality import assess
+from .refine import refine_rig
+from .timing import candidate_offsets, consistent_offsets
+from .tracks import Track, main_track, on_grid, sample
+
+__all__ = ["calibrate"]
+
+#: Sub-frame steps tried around a clock offset (in frame periods).
+FINE_STEPS = np.array([-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0])
+
+
+@dataclass
+class _Take:
+    tracks: list[Track]
+    offsets: np.ndarray  # (C,) seconds
+
+
+def _pair_points(a: Track, b: Track, offset_a: float, offset_b: float):
+    """Both cameras' joints at camera a's frame times (world clock)."""
+    times = a.times + offset_a
+    return sample(a, times, offset_a), sample(b, times, offset_b)
+
+
+def _best_candidate(a: Track, b: Track, mirror: np.ndarray, rng) -> tuple[float, float]:
+    """(offset_b - offset_a, weight) for one take's pair: the correlation candidate whose
+    quick spatial fit explains the most frames best (frames / median residual), refined
+    between frames. A wrong offset leaves few frames a rigid pose can explain."""
+    best = (0.0, 0.0, None)
+    for candidate in candidate_offsets(a, b):
+        pa, pb = _pair_points(a, b, 0.0, candidate.offset)
+        fit = fit_pair(pa, pb, mirror, rng, hypotheses=16, scored=120)
+        if fit is None:
+            continue
+        support = fit.n_frames / max(fit.median_mm, 1.0)
+        if support > best[0]:
+            best = (support, candidate.offset, fit)
+    support, offset, fit = best
+    if fit is None:
+        return 0.0, 0.0
+    steps = FINE_STEPS * b.period
+    scores = []
+    for step in steps:
+        pa, pb = _pair_points(a, b, 0.0, offset + step)
+        scores.append(pair_residual(fit.a_from_b, pa, pb, mirror))
+    scores = np.array(scores)
+    i = int(np.argmin(scores))
+    refined = offset + steps[i]
+    if 0 < i < len(steps) - 1 and np.isfinite(scores[i - 1:i + 2]).all():
+        x = steps[i - 1:i + 2]
+        coeffs = np.polyfit(x, scores[i - 1:i + 2], 2)
+        if coeffs[0] > 0:
+            refined = offset + float(np.clip(-coeffs[1] / (2 * coeffs[0]), x[0], x[2]))
+    return refined, support
+
+
+def _takes(recordings: Sequence[Recording]) -> tuple[list[str], list[list[Track]]]:
+    names = recordings[0].camera_names
+    takes = []
+    for recording in recordings:
+        if sorted(recording.camera_names) != sorted(names):
+            raise InputError(f"every take must have the same cameras: {', '.join(names)} "
+                             f"against {', '.join(recording.camera_names)}")
+        takes.append([main_track(recording.cameras[n]) for n in names])
+    skeleton = takes[0][0].skeleton
+    for track in takes[0]:
+        if track.skeleton.name != skeleton.name:
+            raise InputError(f"camera {track.name!r} reports {track.skeleton.title} joints and "
+                             f"{takes[0][0].name!r} {skeleton.title} joints: calibrate cameras "
+                             "of one kind together")
+    return names, takes
+
+
+def _tree(n: int, reference: int, fits: dict[tuple[int, int], PairFit], names: list[str]
+          ) -> np.ndarray:
+    """Initial poses (reference frame from each camera's) from the best-supported pairs
+    (a maximum spanning tree grown from the reference, Prim's algorithm)."""
+    poses = np.full((n, 4, 4), np.nan)
+    poses[reference] = np.eye(4)
+    placed = {reference}
+    while len(placed) < n:
+        best = None
+        for (i, j), fit in fits.items():
+            if (i in placed) == (j in placed):
+                continue
+            weight = fit.n_frames / max(fit.median_mm, 1.0)
+            if best is None or weight > best[0]:
+                best = (weight, i, j, fit)
+        if best is None:
+            missing = [names[c] for c in range(n) if c not in placed]
+            raise InputError(f"camera {missing[0]!r} shares too few well-tracked frames with "
+                             "the other cameras to calibrate (walk where it and another "
+                             "camera both see you)")
+        _, i, j, fit = best
+        if i in placed:  # fit maps j's frame to i's
+            poses[j] = compose(poses[i], fit.a_from_b)
+            placed.add(j)
+        else:
+            poses[i] = compose(poses[j], invert(fit.a_from_b))
+            placed.add(i)
+    return poses
+
+
+def calibrate(
+    recordings: Recording | Sequence[Recording],
+    reference: str | None = None,
+    *,
+    time_offsets: bool = True,
+    seed: int = 0,
+) -> Calibration:
+    """Calibrate every camera of ``recordings`` (one, or several takes of one rig).
+
+    Parameters
+    ----------
+    recordings:
+        One recording, or several takes with the same cameras (the poses are shared, each
+        take gets its own clock offsets).
+    reference:
+        The camera whose clock is the world clock and whose heading sets the world's z
+        (default: the first).
+    time_offsets:
+        Estimate clock offsets (default); False trusts the timestamps as they are.
+    seed:
+        Seeds the RANSAC draws, so a calibration is repeatable.
+
+    Returns
+    -------
+    Calibration
+        World frame y up, floor at y = 0, origin under the centre of the walked area; the
+        quality report under ``extra["quality"]``, and per-take offsets under
+        ``extra["takes"]`` when there are several takes.
+    """
+    started = time.perf_counter()
+    if isinstance(recordings, Recording):
+        recordings = [recordings]
+    if not recordings:
+        raise InputError("no recording to calibrate")
+    names, takes = _takes(recordings)
+    n = len(names)
+    if n < 2:
+        raise InputError("calibration needs at least two cameras")
+    reference = names[0] if reference is None else reference
+    if reference not in names:
+        raise InputError(f"reference camera {reference!r} is not an input "
+                         f"(cameras: {', '.join(names)})")
+    ref = names.index(reference)
+    skeleton = takes[0][0].skeleton
+    mirror = skeleton.mirror.astype(np.intp)
+    rng = np.random.default_rng(seed)
+
+    # clock offsets per take
+    states = []
+    for tracks in takes:
+        offsets = np.zeros(n)
+        if time_offsets:
+            estimates = {}
+            for i in range(n):
+                for j in range(i + 1, n):
+                    estimates[(i, j)] = _best_candidate(tracks[i], tracks[j], mirror, rng)
+            offsets = consistent_offsets(n, ref, estimates)
+            for c, track in enumerate(tracks):
+                if track.nominal:
+                    offsets[c] = round(offsets[c] / track.period) * track.period
+        states.append(_Take(tracks, offsets))
+
+    # pairwise fits over every take, then a tree of initial poses
+    fits: dict[tuple[int, int], PairFit] = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            parts = [_pair_points(t.tracks[i], t.tracks[j], t.offsets[i], t.offsets[j])
+                     for t in states]
+            fit = fit_pair(np.concatenate([p[0] for p in parts]),
+                           np.concatenate([p[1] for p in parts]), mirror, rng)
+            if fit is not None:
+                fits[(i, j)] = fit
+    poses = _tree(n, ref, fits, names)
+
+    def grid_all():
+        grids = [on_grid(t.tracks, list(t.offsets)) for t in states]
+        return grids, np.concatenate([g.positions for g in grids], axis=1)
+
+    grids, positions = grid_all()
+    refined = refine_rig(positions, poses, mirror, ref)
+    if time_offsets:
+        # the last sub-frame correction of each clock against the others' consensus
+        start = 0
+        for take, grid in zip(states, grids, strict=True):
+            ticks = slice(start, start + len(grid.times))
+            start += len(grid.times)
+            for c in range(n):
+                if c == ref:
+                    continue
+                take.offsets[c] += _fine_offset(take.tracks[c], take.offsets[c], grid.times,
+                                                refined, c, ticks, mirror)
+        grids, positions = grid_all()
+        refined = refine_rig(positions, refined.poses, mirror, ref)
+
+    consensus = refined.consensus()
+    times = np.concatenate([g.times for g in grids])
+    floor = fit_floor(consensus, times, skeleton, rng)
+    world_from_ref = world_frame(floor, consensus, skeleton.root)
+    period = takes[0][ref].period
+    quality = assess(refined, names, skeleton, period)
+    cameras = {}
+    for c, name in enumerate(names):
+        entry = quality["cameras"][name]
+        cameras[name] = CameraCalibration(
+            compose(world_from_ref, refined.poses[c]), float(states[0].offsets[c]),
+            {"residual_median_mm": entry["median_mm"], "residual_p95_mm": entry["p95_mm"],
+             "frames_used": entry["frames_used"], "mirrored_share": entry["mirrored_share"],
+             **({"reference": True} if c == ref else {})})
+    extra = {
+        "method": "skeleton RANSAC + joint refinement (skelfuse calibrate)",
+        "reference": reference,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "floor_method": floor.method,
+        "quality": quality,
+        "seconds": round(time.perf_counter() - started, 2),
+    }
+    if len(states) > 1:
+        extra["takes"] = [
+            {"inputs": list(recording.metadata.get("sources", [])),
+             "time_offsets": {name: float(t.offsets[c]) for c, name in enumerate(names)}}
+            for recording, t in zip(recordings, states, strict=True)]
+    return Calibration(cameras, floor_normal=np.array([0.0, 1.0, 0.0]), floor_d=0.0,
+                       extra=extra)
+
+
+def _fine_offset(track: Track, offset: float, times: np.ndarray, refined, c: int,
+                 ticks: slice, mirror: np.ndarray) -> float:
+    """Shift (s) of camera ``c``'s clock that best fits the others' consensus."""
+    others = refined.consensus(leave_out=c)[ticks]
+    pose = refined.poses[c]
+    steps = FINE_STEPS * track.period
+    if track.nominal:
+        steps = np.array([-1.0, 0.0, 1.0]) * track.period
+    scores = []
+    for step in steps:
+        points = sample(track, times, offset + step)
+        world = points @ pose[:3, :3].T + pose[:3, 3]
+        d = np.linalg.norm(world - others, axis=-1)
+        d_mirror = np.linalg.norm(world[:, mirror] - others, axis=-1)
+        best = np.fmin(row_median(d), row_median(d_mirror))
+        best = best[np.isfinite(best)]
+        scores.append(float(np.mean(best[best < 0.1])) if (best < 0.1).sum() >= 10 else np.inf)
+    scores = np.array(scores)
+    i = int(np.argmin(scores))
+    if not np.isfinite(scores[i]):
+        return 0.0
+    shift = steps[i]
+    if not track.nominal and 0 < i < len(steps) - 1:
+        x = steps[i - 1:i + 2]
+        coeffs = np.polyfit(x, scores[i - 1:i + 2], 2)
+        if coeffs[0] > 0:
+            shift = float(np.clip(-coeffs[1] / (2 * coeffs[0]), x[0], x[2]))
+    return float(shift)
