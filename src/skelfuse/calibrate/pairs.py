@@ -8,9 +8,10 @@ frame: joint by joint with the same names ("straight") or with left and right sw
 
 RANSAC (Fischler and Bolles 1981) over frames: a hypothesis is the rigid fit (Kabsch, no
 scale) of one frame's joints under one labelling; it scores the frames whose median joint
-residual under their better labelling is within a threshold. The winner is refined with
+residual under their better labelling is within 15 cm. The winner is refined with
 iteratively reweighted Kabsch (:func:`skelfuse.geometry.robust_rigid_fit`) on every frame it
-explains, each frame's labelling re-chosen after every refit.
+explains (within three times the typical frame residual, so the cut adapts to the tracker's
+noise), each frame's labelling re-chosen after every refit.
 """
 
 from __future__ import annotations
@@ -27,7 +28,10 @@ __all__ = ["PairFit", "batched_kabsch", "fit_pair", "frame_residuals", "pair_res
 #: A frame needs this many joints tracked by both cameras to count.
 MIN_JOINTS = 8
 #: A frame whose median joint residual is within this (metres) supports a hypothesis.
-FRAME_THRESHOLD = 0.08
+FRAME_THRESHOLD = 0.15
+#: The refinement keeps frames within this many times the inliers' median frame residual,
+#: within these bounds (metres): tight for steady trackers, looser for noisy ones.
+REFINE_FACTOR, REFINE_BOUNDS = 3.0, (0.05, FRAME_THRESHOLD)
 #: Hypotheses tried (frames drawn, each under both labellings) and frames each is scored on.
 HYPOTHESES = 60
 SCORED_FRAMES = 300
@@ -157,8 +161,12 @@ def fit_pair(a: np.ndarray, b: np.ndarray, mirror: np.ndarray, rng: np.random.Ge
         straight, crossed = frame_residuals(pose, a[usable], b[usable], mirror)
         residual = np.minimum(straight, crossed)
         is_crossed[usable] = crossed < straight
+        inside = residual[residual < FRAME_THRESHOLD]
+        if inside.size < min_frames:
+            return None
+        threshold = np.clip(REFINE_FACTOR * np.median(inside), *REFINE_BOUNDS)
         frames[:] = False
-        frames[usable] = residual < FRAME_THRESHOLD
+        frames[usable] = residual < threshold
         if frames.sum() < min_frames:
             return None
         labelled = _labelled(b[frames], is_crossed[frames], mirror)
@@ -177,7 +185,7 @@ def pair_residual(a_from_b: np.ndarray, a: np.ndarray, b: np.ndarray, mirror: np
     labelling; inf when no frame is usable (to compare clock offsets)."""
     straight, crossed = frame_residuals(a_from_b, a, b, mirror)
     best = np.minimum(straight, crossed)
-    keep = np.isfinite(best) & (best < 2 * FRAME_THRESHOLD)
+    keep = np.isfinite(best) & (best < FRAME_THRESHOLD)
     if frames is not None:
         keep &= frames
     if keep.sum() < 10:

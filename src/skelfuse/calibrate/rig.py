@@ -28,7 +28,14 @@ from ..errors import InputError
 from ..geometry import compose, invert
 from ..recording import Recording
 from .floor import fit_floor, world_frame
-from .pairs import PairFit, fit_pair, pair_residual, row_median
+from .pairs import (
+    FRAME_THRESHOLD,
+    PairFit,
+    fit_pair,
+    frame_residuals,
+    pair_residual,
+    row_median,
+)
 from .quality import assess
 from .refine import refine_rig
 from .timing import candidate_offsets, consistent_offsets
@@ -40,10 +47,16 @@ __all__ = ["calibrate"]
 FINE_STEPS = np.array([-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0])
 
 
+#: A take whose residual exceeds this many times the takes' median is left out.
+TAKE_OUTLIER = 2.5
+
+
 @dataclass
 class _Take:
     tracks: list[Track]
     offsets: np.ndarray  # (C,) seconds
+    used: bool = True
+    residual_mm: float = float("nan")
 
 
 def _pair_points(a: Track, b: Track, offset_a: float, offset_b: float):
@@ -99,6 +112,65 @@ def _takes(recordings: Sequence[Recording]) -> tuple[list[str], list[list[Track]
                              f"{takes[0][0].name!r} {skeleton.title} joints: calibrate cameras "
                              "of one kind together")
     return names, takes
+
+
+def _drop_duplicates(takes: list[list[Track]], names: list[str]) -> list[str]:
+    """Leave out two cameras whose data in a take is the same, whole or shifted in time (a
+    slip in a dataset: which file is the real one cannot be told, and a copy says nothing
+    about where a camera is); returns warnings."""
+    warnings = []
+    for t, tracks in enumerate(takes):
+        rows = [{frame.tobytes() for frame in track.positions
+                 if np.isfinite(frame).any()} for track in tracks]
+        for j in range(len(tracks)):
+            for i in range(j):
+                if rows[i] and rows[j] and len(rows[i] & rows[j]) > 0.5 * min(
+                        len(rows[i]), len(rows[j])):
+                    for c in (i, j):
+                        tracks[c].positions = np.full_like(tracks[c].positions, np.nan)
+                    warnings.append(f"take {t + 1}: cameras {names[i]} and {names[j]} hold "
+                                    "the same data; both are left out of this take")
+    return warnings
+
+
+def _pooled_fits(states: list[_Take], mirror: np.ndarray, rng) -> dict[tuple[int, int], PairFit]:
+    """Every pair's fit over the frames of every take, each take on its own clocks."""
+    n = len(states[0].tracks)
+    fits: dict[tuple[int, int], PairFit] = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            parts = [_pair_points(t.tracks[i], t.tracks[j], t.offsets[i], t.offsets[j])
+                     for t in states]
+            fit = fit_pair(np.concatenate([p[0] for p in parts]),
+                           np.concatenate([p[1] for p in parts]), mirror, rng)
+            if fit is not None:
+                fits[(i, j)] = fit
+    return fits
+
+
+def _retime(take: _Take, poses: np.ndarray, ref: int, mirror: np.ndarray,
+            reach: float = 2.0) -> None:
+    """Re-estimate a take's clock offsets against the reference camera, the rig's poses
+    known: whole-frame shifts within ``reach`` s, scored by how many frames the pose
+    explains and how well (short takes correlate too weakly to trust alone)."""
+    base = take.tracks[ref]
+    for c, track in enumerate(take.tracks):
+        if c == ref or not np.isfinite(track.positions).any():
+            continue
+        steps = np.arange(-round(reach / track.period), round(reach / track.period) + 1)
+        best, best_shift = 0.0, 0.0
+        for step in steps:
+            shift = step * track.period
+            pa, pb = _pair_points(base, track, take.offsets[ref], take.offsets[c] + shift)
+            straight, crossed = frame_residuals(poses[c], pa, pb, mirror)
+            residual = np.minimum(straight, crossed)
+            good = residual[residual < FRAME_THRESHOLD]
+            if good.size < 5:
+                continue
+            score = good.size / max(float(np.median(good)), 1e-3)
+            if score > best:
+                best, best_shift = score, shift
+        take.offsets[c] += best_shift
 
 
 def _tree(n: int, reference: int, fits: dict[tuple[int, int], PairFit], names: list[str]
@@ -166,6 +238,7 @@ def calibrate(
     if not recordings:
         raise InputError("no recording to calibrate")
     names, takes = _takes(recordings)
+    warnings = _drop_duplicates(takes, names)
     n = len(names)
     if n < 2:
         raise InputError("calibration needs at least two cameras")
@@ -193,37 +266,45 @@ def calibrate(
                     offsets[c] = round(offsets[c] / track.period) * track.period
         states.append(_Take(tracks, offsets))
 
-    # pairwise fits over every take, then a tree of initial poses
-    fits: dict[tuple[int, int], PairFit] = {}
-    for i in range(n):
-        for j in range(i + 1, n):
-            parts = [_pair_points(t.tracks[i], t.tracks[j], t.offsets[i], t.offsets[j])
-                     for t in states]
-            fit = fit_pair(np.concatenate([p[0] for p in parts]),
-                           np.concatenate([p[1] for p in parts]), mirror, rng)
-            if fit is not None:
-                fits[(i, j)] = fit
-    poses = _tree(n, ref, fits, names)
+    # pairwise fits over every take, then a tree of initial poses; several takes then
+    # re-time each take against those poses, and fit again
+    poses = _tree(n, ref, _pooled_fits(states, mirror, rng), names)
+    if time_offsets and len(states) > 1:
+        for take in states:
+            _retime(take, poses, ref, mirror)
+        poses = _tree(n, ref, _pooled_fits(states, mirror, rng), names)
 
     def grid_all():
-        grids = [on_grid(t.tracks, list(t.offsets)) for t in states]
-        return grids, np.concatenate([g.positions for g in grids], axis=1)
+        used = [t for t in states if t.used]
+        grids = [on_grid(t.tracks, list(t.offsets)) for t in used]
+        return used, grids, np.concatenate([g.positions for g in grids], axis=1)
 
-    grids, positions = grid_all()
+    used, grids, positions = grid_all()
     refined = refine_rig(positions, poses, mirror, ref)
     if time_offsets:
         # the last sub-frame correction of each clock against the others' consensus
-        start = 0
-        for take, grid in zip(states, grids, strict=True):
-            ticks = slice(start, start + len(grid.times))
-            start += len(grid.times)
+        for take, ticks, grid in _spans(used, grids):
             for c in range(n):
                 if c == ref:
                     continue
                 take.offsets[c] += _fine_offset(take.tracks[c], take.offsets[c], grid.times,
                                                 refined, c, ticks, mirror)
-        grids, positions = grid_all()
+        used, grids, positions = grid_all()
         refined = refine_rig(positions, refined.poses, mirror, ref)
+    if len(states) > 2:
+        # a take that does not fit the rig (a camera knocked, a bad cut) is left out
+        _take_residuals(refined, used, grids)
+        typical = float(np.nanmedian([t.residual_mm for t in used]))
+        for t, take in enumerate(states):
+            if take.used and take.residual_mm > max(TAKE_OUTLIER * typical, 60.0):
+                take.used = False
+                warnings.append(f"take {t + 1} does not fit the rig (residual median "
+                                f"{take.residual_mm:.0f} mm, {typical:.0f} mm typical): "
+                                "left out")
+        if len(used) != sum(t.used for t in states):
+            used, grids, positions = grid_all()
+            refined = refine_rig(positions, refined.poses, mirror, ref)
+        _take_residuals(refined, used, grids)
 
     consensus = refined.consensus()
     times = np.concatenate([g.times for g in grids])
@@ -231,6 +312,7 @@ def calibrate(
     world_from_ref = world_frame(floor, consensus, skeleton.root)
     period = takes[0][ref].period
     quality = assess(refined, names, skeleton, period)
+    quality["advice"] = warnings + quality["advice"]
     cameras = {}
     for c, name in enumerate(names):
         entry = quality["cameras"][name]
@@ -249,11 +331,32 @@ def calibrate(
     }
     if len(states) > 1:
         extra["takes"] = [
-            {"inputs": list(recording.metadata.get("sources", [])),
-             "time_offsets": {name: float(t.offsets[c]) for c, name in enumerate(names)}}
+            {"cameras": {name: recording.cameras[name].metadata.get("path")
+                         for name in names},
+             "time_offsets": {name: float(t.offsets[c]) for c, name in enumerate(names)},
+             "used": t.used, "residual_median_mm": round(t.residual_mm, 1)}
             for recording, t in zip(recordings, states, strict=True)]
     return Calibration(cameras, floor_normal=np.array([0.0, 1.0, 0.0]), floor_d=0.0,
                        extra=extra)
+
+
+def _spans(used: list[_Take], grids: list) -> list:
+    """``(take, tick slice, grid)`` of each used take within the pooled ticks."""
+    out, start = [], 0
+    for take, grid in zip(used, grids, strict=True):
+        out.append((take, slice(start, start + len(grid.times)), grid))
+        start += len(grid.times)
+    return out
+
+
+def _take_residuals(refined, used: list[_Take], grids: list) -> None:
+    """Each used take's median distance (mm) of the cameras from each other's consensus."""
+    distances = np.stack([np.linalg.norm(refined.world[c] - refined.consensus(leave_out=c),
+                                         axis=-1) for c in range(refined.world.shape[0])])
+    for take, ticks, _ in _spans(used, grids):
+        d = distances[:, ticks]
+        d = d[np.isfinite(d)]
+        take.residual_mm = 1000 * float(np.median(d)) if d.size else float("nan")
 
 
 def _fine_offset(track: Track, offset: float, times: np.ndarray, refined, c: int,
