@@ -11,9 +11,6 @@ Per tick, each camera's left/right labels are taken in whichever way agrees with
 already placed (the most-tracking cameras first). Points far from the consensus lose weight
 (Tukey's biweight on the residual), so glitches and wrong joints do not drag the fit.
 
-Depth trackers report joints on the body's visible surface, nearer the camera than the joint
-centre, so two cameras facing each other disagree by twice that depth. ``ray_bias`` (metres
-along each camera's viewing ray) undoes such a bias before the fit; the caller searches it.
 """
 
 from __future__ import annotations
@@ -39,29 +36,22 @@ class Refined:
     ----------
     poses:
         ``(C, 4, 4)`` reference-camera frame from each camera's frame.
-    ray_bias:
-        Metres each report is moved away from its camera along the viewing ray.
     world:
-        ``(C, K, J, 3)`` each camera's labelled, bias-corrected points in the reference
-        frame (NaN where absent).
+        ``(C, K, J, 3)`` each camera's labelled points in the reference frame (NaN where
+        absent).
     crossed:
         ``(C, K)`` bool: the camera's labels were swapped at that tick to agree.
     weights:
         ``(C, K, J)`` the final robust weight of each point (0 for absent or rejected).
     spread:
         Median distance (m) of the points from the other cameras' consensus.
-    cost:
-        Mean squared distance (m²) of the points within 3 robust σ of that consensus: what a
-        search over ``ray_bias`` minimises.
     """
 
     poses: np.ndarray
-    ray_bias: float
     world: np.ndarray
     crossed: np.ndarray
     weights: np.ndarray
     spread: float = float("nan")
-    cost: float = float("nan")
 
     def consensus(self, leave_out: int | None = None) -> np.ndarray:
         """``(K, J, 3)`` weighted mean of the cameras' points (NaN where none), optionally
@@ -83,6 +73,17 @@ def _label(points: np.ndarray, crossed: np.ndarray, mirror: np.ndarray) -> np.nd
     return np.where(crossed[:, None, None], points[:, mirror], points)
 
 
+def _leave_one_out(filled: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``(C, K, J, 3)``: for each camera, the weighted mean of the *other* cameras' points
+    (NaN where they have none); ``filled`` has 0 where a point is absent."""
+    total = weights.sum(axis=0)
+    summed = np.einsum("ckj,ckjx->kjx", weights, filled)
+    own = weights[..., None] * filled
+    rest = total[None] - weights
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(rest[..., None] > 1e-12, (summed[None] - own) / rest[..., None], np.nan)
+
+
 def refine_rig(
     positions: np.ndarray,
     poses: np.ndarray,
@@ -90,74 +91,60 @@ def refine_rig(
     reference: int,
     *,
     iterations: int = 12,
-    ray_bias: float = 0.0,
 ) -> Refined:
     """Refine ``(C, 4, 4)`` initial ``poses`` from ``(C, K, J, 3)`` camera-frame points.
 
     ``positions`` holds every camera's tracked joints at the same ``K`` world times (NaN where
-    absent); ``mirror`` ``(J,)`` maps each joint to its left/right counterpart; every report
-    is moved ``ray_bias`` metres away from its camera first.
+    absent); ``mirror`` ``(J,)`` maps each joint to its left/right counterpart.
     """
     cams = positions.shape[0]
     poses = poses.copy()
-    depth = np.linalg.norm(positions, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rays = positions / depth
     present = np.isfinite(positions[..., 0])
-    counts = present.sum(axis=(1, 2))
-    order = np.argsort(-counts, kind="stable")
+    order = np.argsort(-present.sum(axis=(1, 2)), kind="stable")
     weights = present.astype(float)
-    bias = ray_bias
-    spread = cost = float("nan")
+    spread = float("nan")
     crossed = np.zeros(positions.shape[:2], bool)
     world = np.full_like(positions, np.nan)
     for iteration in range(iterations):
-        corrected = positions + bias * rays
-        raw_world = np.stack([apply(poses[c], corrected[c]) for c in range(cams)])
+        raw_world = np.stack([apply(poses[c], positions[c]) for c in range(cams)])
         # labels: each camera, most-tracking first, agrees with those already placed
         total = np.zeros(positions.shape[1:3])
         summed = np.zeros(positions.shape[1:])
         for c in order:
-            mean = np.where(total[..., None] > 0, summed / np.maximum(total, 1e-12)[..., None],
-                            np.nan)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = np.where(total[..., None] > 0, summed / total[..., None], np.nan)
             straight = row_median(np.linalg.norm(raw_world[c] - mean, axis=-1))
             swapped = row_median(np.linalg.norm(raw_world[c][:, mirror] - mean, axis=-1))
             crossed[c] = np.nan_to_num(swapped, nan=np.inf) < np.nan_to_num(straight, nan=np.inf)
             world[c] = _label(raw_world[c], crossed[c], mirror)
-            w = np.isfinite(world[c][..., 0]).astype(float)
+            w = np.isfinite(world[c][..., 0])
             total += w
-            summed += w[..., None] * np.nan_to_num(world[c])
-        presence = np.isfinite(world[..., 0]).astype(float)
+            summed += np.where(w[..., None], world[c], 0.0)
+        presence = np.isfinite(world[..., 0])
+        filled = np.where(presence[..., None], world, 0.0)
         # robust weights from each point's distance to the consensus of the other cameras
-        residual = np.full(positions.shape[:3], np.nan)
-        for c in range(cams):
-            others = _weighted_mean(world, np.where(np.arange(cams)[:, None, None] == c, 0.0,
-                                                    presence))
-            residual[c] = np.linalg.norm(world[c] - others, axis=-1)
+        residual = np.linalg.norm(world - _leave_one_out(filled, presence.astype(float)),
+                                  axis=-1)
         finite = np.isfinite(residual)
         if not finite.any():
             break
         spread = float(np.median(residual[finite]))
-        sigma = 1.4826 * spread + 1e-4
-        kept = residual[finite][residual[finite] < 3 * sigma]
-        cost = float(np.mean(kept**2)) if kept.size else float("nan")
-        u = np.where(finite, residual / (TUKEY * sigma), np.inf)
+        u = np.where(finite, residual / (TUKEY * (1.4826 * spread + 1e-4)), np.inf)
         weights = np.where(u < 1, (1 - u**2) ** 2, 0.0)
         # each camera onto the others' consensus
+        others = _leave_one_out(filled, weights)
         changed = 0.0
         for c in range(cams):
             if c == reference:
                 continue
-            others = _weighted_mean(world, np.where(np.arange(cams)[:, None, None] == c, 0.0,
-                                                    weights))
-            source = _label(corrected[c], crossed[c], mirror)
-            w = weights[c] * np.isfinite(others[..., 0])
+            source = _label(positions[c], crossed[c], mirror)
+            w = weights[c] * np.isfinite(others[c][..., 0])
             if w.sum() < 10:
                 continue
-            fit = batched_kabsch(source.reshape(1, -1, 3), others.reshape(1, -1, 3),
-                                 np.nan_to_num(w.reshape(1, -1)))[0]
+            fit = batched_kabsch(source.reshape(1, -1, 3), others[c].reshape(1, -1, 3),
+                                 w.reshape(1, -1))[0]
             changed = max(changed, float(np.abs(fit - poses[c]).max()))
             poses[c] = fit
         if changed < 1e-6 and iteration > 2:
             break
-    return Refined(poses, float(bias), world, crossed, weights, spread, cost)
+    return Refined(poses, world, crossed, weights, spread)
