@@ -1,9 +1,10 @@
 """Which way a person faces, from an estimate or one camera's report (numba).
 
-Two cues that do not depend on the left/right labels settle whether the labels are mirrored:
-the toes point where a person faces, and people walk forwards. The labels themselves give a
-facing too: ``up × (right − left)`` of the hips and shoulders. ``pairs4`` holds the indices of
-HipLeft, HipRight, ShoulderLeft, ShoulderRight, AnkleLeft, FootLeft, AnkleRight, FootRight.
+Cues that do not depend on the left/right labels settle whether the labels are mirrored: the
+toes point where a person faces, bent knees point forwards, and people walk forwards. The
+labels themselves give a facing too: ``up × (right − left)`` of the hips and shoulders.
+``pairs4`` holds the indices of HipLeft, HipRight, ShoulderLeft, ShoulderRight, AnkleLeft,
+FootLeft, AnkleRight, FootRight, KneeLeft, KneeRight.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["label_facing", "mirrored_by_feet", "toe_facing"]
+__all__ = ["knee_facing", "label_facing", "mirrored_by_feet", "toe_facing"]
 
 
 @njit(cache=True)
@@ -48,11 +49,40 @@ def toe_facing(points, pairs4):
 
 
 @njit(cache=True)
+def knee_facing(points, pairs4):
+    """Horizontal unit vector a bent knee points along, whatever the labels say: the knee
+    sits in front of the line from hip to ankle. Trusted only for knees bent far enough
+    (4 cm off that line); two knees must agree."""
+    fx, fz, count = 0.0, 0.0, 0
+    for hip, knee, ankle in ((pairs4[0], pairs4[8], pairs4[4]),
+                             (pairs4[1], pairs4[9], pairs4[6])):
+        vx = points[knee, 0] - 0.5 * (points[hip, 0] + points[ankle, 0])
+        vz = points[knee, 2] - 0.5 * (points[hip, 2] + points[ankle, 2])
+        norm = np.sqrt(vx * vx + vz * vz)
+        if not norm > 0.04:  # also False for NaN
+            continue
+        if count and (fx * vx + fz * vz) < 0.0:
+            return 0.0, 0.0, False
+        fx += vx / norm
+        fz += vz / norm
+        count += 1
+    if count == 0:
+        return 0.0, 0.0, False
+    norm = np.sqrt(fx * fx + fz * fz)
+    return fx / norm, fz / norm, True
+
+
+@njit(cache=True)
 def mirrored_by_feet(points, pairs4):
-    """+1 when the labels face against the toes (mirrored), -1 when with them, 0 unknown."""
+    """+1 when the labels face against the toes (or, the feet unsure, the bent knees), -1
+    when with them, 0 unknown."""
     lx, lz, ok_labels = label_facing(points, pairs4)
+    if not ok_labels:
+        return 0
     fx, fz, ok_feet = toe_facing(points, pairs4)
-    if not (ok_labels and ok_feet):
+    if not ok_feet:
+        fx, fz, ok_feet = knee_facing(points, pairs4)
+    if not ok_feet:
         return 0
     cosine = lx * fx + lz * fz
     if cosine < -0.5:

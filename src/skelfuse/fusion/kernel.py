@@ -551,8 +551,8 @@ def fuse_ticks(
                                 break
                 constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
                                 fpar[F_STIFFNESS], ipar[I_SWEEPS])
-            # ---- an estimate whose labels face against its toes for a while is mirrored
-            # as a whole (it locked onto a camera that saw the back): swap it
+            # ---- an estimate whose labels face against its toes (or bent knees) for a while
+            # is mirrored as a whole (it locked onto a camera that saw the back): swap it
             if fpar[F_AUTO_LABEL] > 0.5:
                 complete = True
                 for i in range(8):
@@ -582,7 +582,9 @@ def fuse_ticks(
                 against_feet[p] = max(0, against_feet[p] + verdict)
                 # a young estimate took its labels from one frame's guess: let it turn sooner
                 needed = ipar[I_FLIP_AFTER]
-                if seen[p, 3] < 30:
+                if seen[p, 3] < 10:  # its first frames: every mirrored one shows
+                    needed = min(needed, 2)
+                elif seen[p, 3] < 30:
                     needed = max(3, needed // 3)
                 if against_feet[p] >= needed:
                     against_feet[p] = 0

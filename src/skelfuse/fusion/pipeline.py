@@ -235,9 +235,10 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     try:
         pairs4 = np.array([skeleton.index(n) for n in
                            ("HipLeft", "HipRight", "ShoulderLeft", "ShoulderRight",
-                            "AnkleLeft", "FootLeft", "AnkleRight", "FootRight")], np.int64)
+                            "AnkleLeft", "FootLeft", "AnkleRight", "FootRight", "KneeLeft",
+                            "KneeRight")], np.int64)
     except InputError:
-        raise InputError(f"the {skeleton.title} skeleton lacks hips, shoulders or feet; "
+        raise InputError(f"the {skeleton.title} skeleton lacks hips, shoulders, knees or feet; "
                          "it cannot be fused") from None
     filt = config.filter
     groups = skeleton.groups
