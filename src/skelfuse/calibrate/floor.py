@@ -2,9 +2,9 @@
 
 The feet rest on the floor while they stand: the foot joints of the consensus skeleton, at
 ticks where they are nearly still, lie on a plane parallel to it. The plane is fitted robustly
-(RANSAC over point triples, then least squares on the inliers by SVD). When the feet are too
-few, or stood in too small an area to orient a plane, the body's own vertical (pelvis to head,
-averaged) stands in for the floor normal.
+(RANSAC over point triples, then iteratively reweighted least squares with Tukey's biweight).
+When the feet are too few, or stood in too small an area to orient a plane, the body's own
+vertical (pelvis to head, averaged) stands in for the floor normal.
 
 The world frame (INTERFACES.md): y up along the floor normal with the floor (the standing foot
 joints) at y = 0; origin on the floor under the centre of the walked area; z along the
@@ -24,7 +24,7 @@ __all__ = ["Floor", "fit_floor", "world_frame"]
 
 #: Foot joints slower than this (m/s) are standing.
 STANCE_SPEED = 0.25
-#: Plane inlier distance, metres.
+#: RANSAC's plane inlier distance, metres.
 PLANE_TOLERANCE = 0.025
 #: The standing feet must spread at least this far (m, second principal axis) to give a plane.
 MIN_SPREAD = 0.15
@@ -43,12 +43,6 @@ class Floor:
     method: str
     points: int
     rms_mm: float
-
-
-def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    centre = points.mean(axis=0)
-    _, singular, vt = np.linalg.svd(points - centre, full_matrices=False)
-    return vt[2], centre, singular / np.sqrt(len(points))
 
 
 def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefinition,
@@ -73,8 +67,8 @@ def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefini
         points = points[np.isfinite(points).all(axis=1)]
     if len(points) >= 30:
         best, best_count = None, -1
-        for _ in range(200):
-            triple = points[rng.choice(len(points), 3, replace=False)]
+        triples = rng.integers(0, len(points), size=(500, 3))
+        for triple in points[triples]:
             normal = np.cross(triple[1] - triple[0], triple[2] - triple[0])
             length = np.linalg.norm(normal)
             if length < 1e-9:
@@ -84,14 +78,27 @@ def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefini
             if count > best_count:
                 best, best_count = (normal, triple[0]), count
         if best is not None:
-            inliers = points[np.abs((points - best[1]) @ best[0]) < PLANE_TOLERANCE]
-            if len(inliers) >= 30:
-                normal, centre, spread = _plane(inliers)
+            normal, centre = best
+            weights = np.ones(len(points))
+            for _ in range(10):  # iteratively reweighted least squares, Tukey's biweight
+                distance = np.abs((points - centre) @ normal)
+                scale = max(1.4826 * float(np.median(distance)), 0.005)
+                u = distance / (4.685 * scale)
+                weights = np.where(u < 1, (1 - u**2) ** 2, 0.0)
+                if weights.sum() < 10:
+                    break
+                centre = weights @ points / weights.sum()
+                spread_matrix = ((points - centre) * weights[:, None]).T @ (points - centre)
+                values, vectors = np.linalg.eigh(spread_matrix / weights.sum())
+                normal = vectors[:, 0]
+            kept = weights > 0
+            if kept.sum() >= 30:
+                spread = np.sqrt(np.maximum(values[::-1], 0.0))
                 if spread[1] >= MIN_SPREAD and abs(normal @ up_body) > 0.8:
                     if normal @ up_body < 0:
                         normal = -normal
-                    rms = float(np.sqrt(np.mean(((inliers - centre) @ normal) ** 2)))
-                    return Floor(normal, centre, "feet", len(inliers), 1000 * rms)
+                    rms = float(np.sqrt(np.mean(((points[kept] - centre) @ normal) ** 2)))
+                    return Floor(normal, centre, "feet", int(kept.sum()), 1000 * rms)
     # the body's vertical; the floor through the lowest feet
     heights = consensus[:, feet].reshape(-1, 3) @ up_body if feet.size else np.zeros(1)
     heights = heights[np.isfinite(heights)]
