@@ -216,3 +216,31 @@ def test_cli_calibrate_errors_are_one_line(tmp_path):
     assert "at least two cameras" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "c.json").exists()
+
+
+def test_a_view_that_copies_another_is_left_out(random_rig):
+    """A take where one camera's file holds another camera's data (as in some NW-UCLA
+    triplets) must not pull the rig: both copies leave that take, and the advice says so."""
+    streams = random_rig.streams()
+    copied = CameraStream(streams[2].name, streams[1].skeleton, streams[1].timestamps,
+                          streams[1].positions, streams[1].states, streams[1].body_ids)
+    good = random_rig
+    bad = Recording.from_streams([streams[0], streams[1], copied])
+    cal = calibrate([good, bad])
+    advice = cal.extra["quality"]["advice"]
+    assert any("take 2" in a and "same data" in a for a in advice)
+    rotation, translation, _ = _errors(cal, random_rig.calibration, random_rig.camera_names)
+    assert rotation <= 0.4 and translation <= 2.5
+
+
+def test_synchronised_cameras_can_keep_their_timestamps(tmp_path):
+    from skelfuse.cli import main
+
+    master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")
+    sub = shared("azure_kinect_dual", "01_sub", "positions_3d.csv")
+    out = tmp_path / "c.json"
+    assert main(["calibrate", f"master={master}", f"sub={sub}", "--no-time-offsets",
+                 "-o", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["cameras"]["sub"]["time_offset"] == 0.0
+    assert data["quality"]["verdict"] == "good"
