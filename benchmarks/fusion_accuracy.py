@@ -1,6 +1,7 @@
 """Fusion accuracy across rigs, clips and seeds, against every baseline — the README table.
 
 Run from the project root:  python benchmarks/fusion_accuracy.py [--seeds 2]
+                            [--split tune|held-out|all] [--rigs R,R,...] [--sensor kinect2]
 
 Every BVH clip in ../shared/data/bvh (the shipped sample is a copy of cmu/131_01, so it is not
 counted twice), on the rigs below, Kinect v2 sensors. Clips alternate between two sets: the
@@ -35,6 +36,8 @@ RIGS = ("thesis-90", "thesis-facing", "front-3", "around-4", "random:1", "random
 
 def clips(split: str) -> list[str]:
     every = sorted(str(p) for p in DATA.glob("bvh/**/*.bvh"))
+    if split == "all":
+        return every
     return every[0::2] if split == "tune" else every[1::2]
 
 
@@ -54,8 +57,33 @@ def on_frames_of(fused: PoseSequence, other: PoseSequence) -> PoseSequence:
     return PoseSequence(other.timestamps, positions, fused.person_ids, fused.skeleton)
 
 
-def one(clip: str, rig: str, seed: int, rules: bool) -> dict:
-    recording = simulate(clip, rig, "kinect2", seed).recording
+def seen_by(recording, cameras: int) -> np.ndarray:
+    """``(T,)`` truth frames where at least ``cameras`` cameras track 12 or more joints."""
+    from skelfuse.sync import match_frames
+
+    truth = recording.truth
+    count = np.zeros(truth.timestamps.shape[0], np.int64)
+    for stream in recording.streams():
+        times = stream.timestamps + recording.calibration.camera(stream.name).time_offset
+        index = match_frames(times, truth.timestamps)
+        tracked = (stream.states[np.clip(index, 0, None), 0] == 2).sum(axis=1) >= 12
+        count += (index >= 0) & tracked
+    return count >= cameras
+
+
+def ratio_on(frames: np.ndarray, fused: PoseSequence, other: PoseSequence,
+             truth: PoseSequence) -> float:
+    """Fused MPJPE over ``other``'s on the truth ``frames`` both estimate (NaN if none)."""
+    from skelfuse.metrics import align_to_truth
+
+    a = np.linalg.norm(align_to_truth(fused, truth).positions - truth.positions, axis=-1)
+    b = np.linalg.norm(align_to_truth(other, truth).positions - truth.positions, axis=-1)
+    ok = frames[:, None, None] & np.isfinite(a) & np.isfinite(b)
+    return float(a[ok].mean() / b[ok].mean()) if ok.any() else float("nan")
+
+
+def one(clip: str, rig: str, seed: int, rules: bool, sensor: str = "kinect2") -> dict:
+    recording = simulate(clip, rig, sensor, seed).recording
     truth = recording.truth
     fused = fuse_recording(recording)
     result = evaluate(fused, truth)
@@ -76,6 +104,7 @@ def one(clip: str, rig: str, seed: int, rules: bool) -> dict:
         "smooth_jitter": smoothed.jitter_m_s2 / smoothed.jitter_truth_m_s2,
         "best": result.mpjpe_mm / best.mpjpe_mm,
         "best_same": same.mpjpe_mm / best.mpjpe_mm,
+        "best_3": ratio_on(seen_by(recording, 3), fused, candidates[best_name], truth),
         "fused_mm": result.mpjpe_mm,
         "best_mm": best.mpjpe_mm,
         "jitter": result.jitter_m_s2 / result.jitter_truth_m_s2,
@@ -97,25 +126,38 @@ def one(clip: str, rig: str, seed: int, rules: bool) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--split", choices=("tune", "held-out"), default="held-out")
+    parser.add_argument("--split", choices=("tune", "held-out", "all"), default="held-out")
+    parser.add_argument("--rigs", default=",".join(RIGS), help="comma-separated rig names")
+    parser.add_argument("--sensor", default="kinect2", help="kinect1, kinect2 or azure")
     args = parser.parse_args()
     started = time.perf_counter()
-    rows = {rig: [one(c, rig, s, True) for c in clips(args.split) for s in range(args.seeds)]
-            for rig in RIGS}
+    rows = {rig: [one(c, rig, s, True, args.sensor) for c in clips(args.split)
+                  for s in range(args.seeds)]
+            for rig in args.rigs.split(",")}
     names = [c.split("/")[-1] for c in clips(args.split)]
     print(f"fusion accuracy, {args.split} clips ({', '.join(names)}), {args.seeds} seeds, "
-          f"Kinect v2, {time.strftime('%Y-%m-%d')}")
+          f"{args.sensor}, {time.strftime('%Y-%m-%d')}")
     print("medians over clips and seeds; MPJPE ratios are fused / baseline (below 1: fusion "
           "wins)")
-    columns = [("best", "÷best cam"), ("best_same", "÷best,same"), ("naive average", "÷naive"),
+    columns = [("best", "÷best cam"), ("best_same", "÷best,same"), ("best_3", "÷best,3+"),
+               ("naive average", "÷naive"),
                ("confidence-weighted average", "÷weighted"), ("winner-takes-all", "÷WTA"),
                ("Holt", "÷Holt"), ("One Euro", "÷1€"), ("thesis Kalman best-camera", "÷thesis"),
                ("fused_mm", "fused mm"), ("best_mm", "best mm"), ("jitter", "jit÷truth"),
                ("lag", "lag ms"), ("coverage", "coverage"), ("lr", "L/R>1s")]
     print(f"  {'rig':14s}" + "".join(f"{label:>10s}" for _, label in columns))
     for rig, items in rows.items():
-        values = [np.median([r[key] for r in items]) for key, _ in columns]
+        values = [np.nanmedian([r[key] for r in items]) if any(np.isfinite(r[key])
+                  for r in items) else np.nan for key, _ in columns]
         print(f"  {rig:14s}" + "".join(f"{v:10.2f}" for v in values))
+    print("jitter ÷ truth's per clip and seed: range, and the clips above 1.5 ×")
+    for rig, items in rows.items():
+        ratios = np.array([r["jitter"] for r in items])
+        over = sorted({c.split("/")[-1] for c, r in zip(
+            [c for c in clips(args.split) for _ in range(args.seeds)], items, strict=True)
+            if r["jitter"] > 1.5})
+        print(f"  {rig:14s}{ratios.min():6.2f} – {ratios.max():5.2f}   "
+              f"{', '.join(over) if over else '-'}")
     print("offline, --smooth (RTS): fused / best camera, jitter / truth's")
     for rig, items in rows.items():
         print(f"  {rig:14s}{np.median([r['smooth_best'] for r in items]):10.2f}"

@@ -114,15 +114,23 @@ class ObservationConfig:
     #: σ grows by this much for a camera tracking none of the body's joints (score 0).
     score_gain: float = 1.0
     #: σ grows by this much for a camera behind the person (θ = 180°), half of it side-on.
-    angle_gain: float = 1.5
+    angle_gain: float = 0.8
     #: σ factor per joint group.
     group_scale: MappingProxyType = field(default_factory=lambda: _groups(
         torso=0.8, head=0.9, arm=1.0, hand=1.6, leg=1.0, foot=1.6))
+    #: Time constant, seconds, over which each camera's slowly varying error in each joint
+    #: (its offset from the other cameras' consensus) is learned and taken out of its
+    #: reports, so a camera joining or leaving a joint does not make the estimate jump;
+    #: 0 turns it off.
+    offset_time: float = 0.3
+    #: Largest offset from the consensus one report may teach, metres.
+    offset_limit: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("tracked_sigma", "reference_depth", "ray_factor", "inferred_factor"):
+        for name in ("tracked_sigma", "reference_depth", "ray_factor", "inferred_factor",
+                     "offset_limit"):
             _positive(f"observation.{name}", getattr(self, name))
-        for name in ("depth_exponent", "score_gain", "angle_gain"):
+        for name in ("depth_exponent", "score_gain", "angle_gain", "offset_time"):
             _non_negative(f"observation.{name}", getattr(self, name))
         _group_values("observation.group_scale", self.group_scale)
 
@@ -169,12 +177,21 @@ class OutlierConfig:
     group_gate: MappingProxyType = field(default_factory=lambda: _groups(
         torso=1.0, head=1.0, arm=1.5, hand=2.0, leg=1.5, foot=2.0))
     #: Inside the gate, a report whose squared distance exceeds this has its covariance
-    #: scaled up by distance / soft_gate: surprising reports count less (a robust, Huber-like
-    #: weight), so a spike that just passes the gate cannot outweigh the other cameras.
-    soft_gate: float = 8.0
+    #: scaled up by distance / soft_gate: surprising reports count less (a robust weight
+    #: with a Cauchy-like tail), so a spike that passes the gate cannot outweigh the other
+    #: cameras.
+    soft_gate: float = 0.5
+    #: Count the soft gate from the report that agrees best with the prediction (when that
+    #: one is further than ``soft_gate``): the cameras are weighed against each other, so a
+    #: fast move that surprises every camera alike does not make the filter lag.
+    relative: bool = True
     #: After this many frames in a row with every report rejected, accept them anyway and
     #: restart the joint there, so a joint that was lost re-acquires.
     force_after: int = 4
+    #: A joint tracked again after two frames or more without a tracked report (or
+    #: restarted) moves to its new measurements over this many frames rather than in one
+    #: jump (1: at once): the correction of a drifted guess is not a real movement.
+    reacquire_frames: int = 2
 
     def __post_init__(self) -> None:
         _positive("outliers.gate", self.gate)
@@ -182,6 +199,9 @@ class OutlierConfig:
         _group_values("outliers.group_gate", self.group_gate)
         if self.force_after < 1:
             raise InputError(f"outliers.force_after must be at least 1, got {self.force_after}")
+        if self.reacquire_frames < 1:
+            raise InputError("outliers.reacquire_frames must be at least 1, got "
+                             f"{self.reacquire_frames}")
 
 
 @dataclass(frozen=True)

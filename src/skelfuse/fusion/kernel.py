@@ -28,10 +28,11 @@ from .kalman import inverse3, mahalanobis2, predict, update
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
 F_RAY, F_BEST_W, F_OTHER_W, F_TOL, F_CONSTRAIN, F_ZERO_VEL, F_AUTO_LABEL = 6, 7, 8, 9, 10, 11, 12
 F_VEL_VAR, F_STIFFNESS, F_MAX_VAR, F_SOFT, F_ROBUST = 13, 14, 15, 16, 17
-N_FLOAT = 18
+F_OFFSET_TIME, F_OFFSET_LIMIT, F_RELATIVE = 18, 19, 20
+N_FLOAT = 21
 # indices into the integer parameter vector
-I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER = range(7)
-N_INT = 7
+I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER, I_RAMP = range(8)
+N_INT = 8
 
 #: Update rule name -> the code the kernel branches on (0 covariance ... 5 extended best).
 RULE_CODES = {name: code for code, name in enumerate(RULES)}
@@ -54,12 +55,47 @@ def _keep_best_scored(used, scores_k, body_of_p):
 
 
 @njit(cache=True)
+def _follow_offsets(offset_j, keep, zraw, consensus, restart, alpha, limit):
+    """Move each camera's offset ``offset_j`` ``(C, 3)`` for one joint the share ``alpha``
+    of the way towards its raw report ``zraw`` minus the raw ``consensus`` (cameras kept this
+    tick, when two or more were) and let the others fade; deviations are clipped to ``limit``
+    metres so a spike that passed the gate cannot bend a camera's offset."""
+    n_cams = offset_j.shape[0]
+    if alpha < 0.0 or restart:  # off, or the joint starts afresh
+        offset_j[:, :] = 0.0
+        return
+    if alpha == 0.0:
+        return
+    n_keep = 0
+    for c in range(n_cams):
+        if keep[c]:
+            n_keep += 1
+    for c in range(n_cams):
+        if keep[c] and n_keep >= 2:
+            d0 = zraw[c, 0] - consensus[0]
+            d1 = zraw[c, 1] - consensus[1]
+            d2 = zraw[c, 2] - consensus[2]
+            norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if norm > limit:
+                scale = limit / norm
+                d0, d1, d2 = d0 * scale, d1 * scale, d2 * scale
+            offset_j[c, 0] += alpha * (d0 - offset_j[c, 0])
+            offset_j[c, 1] += alpha * (d1 - offset_j[c, 1])
+            offset_j[c, 2] += alpha * (d2 - offset_j[c, 2])
+        else:
+            for a in range(3):
+                offset_j[c, a] *= 1.0 - alpha
+
+
+@njit(cache=True)
 def fuse_ticks(
     tick_times, obs, states, ids, scores, sigmas, cam_pos,
     sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint,
     fpar, ipar,
     x, pc, alive, init, last_obs, last_time, reject, person_ids, counters, assoc, last_seen,
-    flags, pending, against_feet, walk, seen, hist, hist_count, learned,
+    flags, pending, against_feet, walk, seen, hist, hist_count, learned, median_bin,
+    below_median, offset,
+    ramp, untracked,
     prev_x, prev_pc, prev_ok, prev_id,
     out, out_ids, lagged, lagged_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
 ):
@@ -69,7 +105,13 @@ def fuse_ticks(
     ``(K, P)`` with the person id in each slot (-1 where none); ``lagged[k]`` holds the
     estimate of the tick *before* tick k, smoothed with tick k's measurements (a one-frame
     fixed-lag smoother), under ``lagged_ids[k]``. All state arrays are updated in place.
-    ``store`` keeps filtered and predicted states for the offline RTS smoother."""
+    ``store`` keeps filtered and predicted states for the offline RTS smoother.
+
+    ``offset`` ``(P, C, J, 3)`` metres is each camera's slowly varying error in each joint
+    relative to the cameras' consensus (an exponential average of its report minus the
+    fused measurement of the raw reports, over ``F_OFFSET_TIME`` seconds); it is taken out of
+    the camera's reports, so a camera that stops or starts reporting a joint (occlusion, an
+    inferred flicker, a gated spike) moves the estimate by its noise, not by its bias."""
     n_ticks, n_cams, n_slots, n_joints = states.shape
     n_people = x.shape[0]
     n_pairs = flags.shape[2]
@@ -86,6 +128,10 @@ def fuse_ticks(
     body_of = np.full((n_people, n_cams), -1, np.int64)
     taken = np.zeros(n_people, np.bool_)
     zk = np.empty((n_cams, 3))
+    zraw = np.empty((n_cams, 3))
+    x_old = np.empty(6)
+    d2c = np.empty(n_cams)
+    raw_z = np.empty(3)
     rk = np.empty((n_cams, 3, 3))
     keep = np.zeros(n_cams, np.bool_)
     used = np.zeros(n_cams, np.bool_)
@@ -172,6 +218,7 @@ def fuse_ticks(
                             chosen = p
                     if chosen >= 0:
                         assoc[chosen, c] = body
+                        offset[chosen, c] = 0.0
                         # a camera behind the person is expected to see it mirrored
                         fx, fz, ok = label_facing(x[chosen], pairs4)
                         behind = False
@@ -200,9 +247,14 @@ def fuse_ticks(
                                 reject[p, j] = 0
                             for cc in range(n_cams):
                                 assoc[p, cc] = -1
+                            offset[p] = 0.0
+                            ramp[p] = 0
+                            untracked[p] = 0
                             for i in range(n_bones):
                                 hist_count[p, i] = 0
                                 learned[p, i] = 0.0
+                                median_bin[p, i] = 0
+                                below_median[p, i] = 0.0
                                 for bb in range(hist.shape[2]):
                                     hist[p, i, bb] = 0.0
                             last_time[p] = t
@@ -320,6 +372,10 @@ def fuse_ticks(
                                 for i in range(n_pairs):
                                     flags[p, c, i] = flipped
                                 pending[p, c, 0] = 0
+                                # what it learned of the relabelled joints no longer holds
+                                for jj in range(n_joints):
+                                    if pair_index[jj] >= 0:
+                                        offset[p, c, jj] = 0.0
                         else:
                             pending[p, c, 0] = 0
             # best camera per side for the extended best-camera rule
@@ -346,7 +402,17 @@ def fuse_ticks(
                     if n_right > most_right:
                         most_right = n_right
                         best_right = c
+            # how far each camera's offsets move this tick (-1: offsets off)
+            alpha = -1.0
+            if fpar[F_OFFSET_TIME] > 0.0:
+                alpha = 0.0
+                if dt_person[p] > 0.0:
+                    alpha = 1.0 - np.exp(-dt_person[p] / fpar[F_OFFSET_TIME])
             for j in range(n_joints):
+                # frames since a tracked report of the joint was last taken
+                gap = untracked[p, j]
+                untracked[p, j] += 1
+                gating = fpar[F_GATE_ON] > 0.5 and ramp[p, j] == 0
                 # each camera's report of joint j, its labels fixed
                 any_tracked = False
                 for c in range(n_cams):
@@ -380,7 +446,8 @@ def fuse_ticks(
                     lat = sigma * sigma
                     extra = lat * (fpar[F_RAY] * fpar[F_RAY] - 1.0)
                     for a in range(3):
-                        zk[c, a] = obs[k, c, b, src, a]
+                        zraw[c, a] = obs[k, c, b, src, a]
+                        zk[c, a] = zraw[c, a] - offset[p, c, j, a]
                     rk[c, 0, 0] = lat + extra * u0 * u0
                     rk[c, 1, 1] = lat + extra * u1 * u1
                     rk[c, 2, 2] = lat + extra * u2 * u2
@@ -416,17 +483,28 @@ def fuse_ticks(
                     continue
                 # gate each report against the prediction; force acceptance after a while
                 n_keep = 0
+                # the soft gate counts from the report that agrees best with the prediction,
+                # so when every report is surprised (a fast move) none is singled out
+                soft = fpar[F_ROBUST]
+                if init[p, j] and gating:
+                    least = 1e300
+                    for c in range(n_cams):
+                        if used[c]:
+                            d2c[c] = mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
+                            least = min(least, d2c[c])
+                    if fpar[F_RELATIVE] > 0.5:
+                        soft = max(soft, least)
                 for c in range(n_cams):
                     keep[c] = used[c]
-                    if used[c] and init[p, j] and fpar[F_GATE_ON] > 0.5:
-                        d2 = mahalanobis2(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3)
+                    if used[c] and init[p, j] and gating:
+                        d2 = d2c[c]
                         if d2 > gate_joint[j]:
                             keep[c] = False
-                        elif d2 > fpar[F_ROBUST]:
+                        elif d2 > soft:
                             # a surprising report is trusted less the more surprising it is
                             # (a Huber-like weight), so a spike just inside the gate cannot
                             # outweigh the others
-                            inflate = d2 / fpar[F_ROBUST]
+                            inflate = d2 / soft
                             for a in range(3):
                                 for bb in range(3):
                                     rk[c, a, bb] *= inflate
@@ -463,9 +541,11 @@ def fuse_ticks(
                 if restart or tracked_kept:
                     reject[p, j] = 0
                 # combine the kept reports into one measurement (also what bones learn from)
+                # (and the same of the raw reports, the consensus the offsets are against)
                 if rule == 0 or rule == 1:  # information-weighted
                     info[:, :] = 0.0
                     info_z[:] = 0.0
+                    raw_z[:] = 0.0
                     for c in range(n_cams):
                         if keep[c]:
                             inverse3(rk[c], inv3)
@@ -473,12 +553,17 @@ def fuse_ticks(
                                 for bb in range(3):
                                     info[a, bb] += inv3[a, bb]
                                     info_z[a] += inv3[a, bb] * zk[c, bb]
+                                    raw_z[a] += inv3[a, bb] * zraw[c, bb]
                     inverse3(info, r)
                     for a in range(3):
                         z[a] = r[a, 0] * info_z[0] + r[a, 1] * info_z[1] + r[a, 2] * info_z[2]
+                    r0, r1, r2 = raw_z[0], raw_z[1], raw_z[2]
+                    for a in range(3):
+                        raw_z[a] = r[a, 0] * r0 + r[a, 1] * r1 + r[a, 2] * r2
                 else:
                     total = 0.0
                     z[:] = 0.0
+                    raw_z[:] = 0.0
                     r[:, :] = 0.0
                     for c in range(n_cams):
                         if keep[c]:
@@ -488,16 +573,22 @@ def fuse_ticks(
                             total += w
                             for a in range(3):
                                 z[a] += w * zk[c, a]
+                                raw_z[a] += w * zraw[c, a]
                                 for bb in range(3):
                                     r[a, bb] += w * w * rk[c, a, bb]
                     if total <= 0.0:
                         continue
                     for a in range(3):
                         z[a] /= total
+                        raw_z[a] /= total
                         for bb in range(3):
                             r[a, bb] /= total * total
                 for a in range(3):
                     measured[p, j, a] = z[a]
+                was_init = init[p, j]
+                if was_init:
+                    for a in range(6):
+                        x_old[a] = x[p, j, a]
                 if not init[p, j] or restart:
                     for a in range(6):
                         x[p, j, a] = z[a] if a < 3 else 0.0
@@ -515,9 +606,24 @@ def fuse_ticks(
                             update(x[p, j], pc[p, j], zk[c], rk[c], work3, inv3, gain)
                 else:
                     update(x[p, j], pc[p, j], z, r, work3, inv3, gain)
+                # a joint tracked again after two frames or more without (or restarted)
+                # moves to its new measurements over a few frames, not in one jump
+                if was_init and ipar[I_RAMP] > 1:
+                    if ramp[p, j] == 0 and (restart or (any_tracked and tracked_kept
+                                                        and gap >= 2)):
+                        ramp[p, j] = ipar[I_RAMP]
+                    if ramp[p, j] > 0:
+                        share = 1.0 / ramp[p, j]
+                        for a in range(6):
+                            x[p, j, a] = x_old[a] + share * (x[p, j, a] - x_old[a])
+                        ramp[p, j] -= 1
+                if any_tracked and (tracked_kept or restart):
+                    untracked[p, j] = 0
                 last_obs[p, j] = t
                 if any_tracked and (tracked_kept or restart):
                     tracked_now[p, j] = True
+                _follow_offsets(offset[p, :, j], keep, zraw, raw_z, restart, alpha,
+                                fpar[F_OFFSET_LIMIT])
             if store:  # the smoother works on the filter's own states, before constraints
                 xs_f[k, p] = x[p]
                 ps_f[k, p] = pc[p]
@@ -533,6 +639,8 @@ def fuse_ticks(
                         if bin_ < hist.shape[2]:
                             hist[p, i, bin_] += 1.0
                             hist_count[p, i] += 1
+                            if bin_ < median_bin[p, i]:
+                                below_median[p, i] += 1.0
                 seen[p, 3] += 1.0  # this person's own frame count
                 periodic = int(seen[p, 3]) % ipar[I_UPDATE_EVERY] == 0
                 for i in range(n_bones):
@@ -540,22 +648,33 @@ def fuse_ticks(
                     early = hist_count[p, i] < 10 * ipar[I_MIN_SAMPLES] and \
                         tracked_now[p, bones[i, 0]] and tracked_now[p, bones[i, 1]]
                     if (periodic or early) and hist_count[p, i] >= ipar[I_MIN_SAMPLES]:
-                        total = 0.0
-                        for bb in range(hist.shape[2]):
-                            total += hist[p, i, bb]
-                        run = 0.0
-                        for bb in range(hist.shape[2]):
-                            run += hist[p, i, bb]
-                            if run >= 0.5 * total:
-                                learned[p, i] = (bb + 0.5) * BIN
-                                break
+                        # the median bin (the first whose cumulative count reaches half),
+                        # moved from where it was: below_median counts the samples under it
+                        half = 0.5 * hist_count[p, i]
+                        m = median_bin[p, i]
+                        below = below_median[p, i]
+                        while m > 0 and below >= half:
+                            m -= 1
+                            below -= hist[p, i, m]
+                        while below + hist[p, i, m] < half:
+                            below += hist[p, i, m]
+                            m += 1
+                        median_bin[p, i] = m
+                        below_median[p, i] = below
+                        learned[p, i] = (m + 0.5) * BIN
                 constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
                                 fpar[F_STIFFNESS], ipar[I_SWEEPS])
             # ---- an estimate whose labels face against its toes (or bent knees) for a while
             # is mirrored as a whole (it locked onto a camera that saw the back): swap it
             if fpar[F_AUTO_LABEL] > 0.5:
-                complete = True
-                for i in range(8):
+                # the toes and knees need the legs estimated; the walk only the hips and
+                # shoulders, whose labels give the facing it is held against
+                torso = True
+                for i in range(4):
+                    if not init[p, pairs4[i]]:
+                        torso = False
+                complete = torso
+                for i in range(4, 10):
                     if not init[p, pairs4[i]]:
                         complete = False
                 verdict = mirrored_by_feet(x[p], pairs4) if complete else 0
@@ -572,7 +691,7 @@ def fuse_ticks(
                 vx, vz = walk[p, 0], walk[p, 1]
                 speed = np.sqrt(vx * vx + vz * vz)
                 lx, lz, ok_labels = label_facing(x[p], pairs4)
-                if complete and ok_labels and speed > 0.6:
+                if torso and ok_labels and speed > 0.6:
                     cosine = (lx * vx + lz * vz) / speed
                     if cosine < -0.7:
                         verdict += 1
@@ -605,6 +724,16 @@ def fuse_ticks(
                             tmp = last_obs[p, j]
                             last_obs[p, j] = last_obs[p, jm]
                             last_obs[p, jm] = tmp
+                            ramp[p, j] = 0
+                            ramp[p, jm] = 0
+                            tmp2 = untracked[p, j]
+                            untracked[p, j] = untracked[p, jm]
+                            untracked[p, jm] = tmp2
+                            for c in range(n_cams):
+                                for a in range(3):
+                                    tmp = offset[p, c, j, a]
+                                    offset[p, c, j, a] = offset[p, c, jm, a]
+                                    offset[p, c, jm, a] = tmp
                     for c in range(n_cams):
                         for i in range(n_pairs):
                             flags[p, c, i] = not flags[p, c, i]

@@ -115,6 +115,12 @@ class Fuser:
             "hist": np.zeros((people, bones, kernel.BINS)),
             "hist_count": np.zeros((people, bones), np.int64),
             "learned": np.zeros((people, bones)),
+            # the learned length's histogram bin, and how many samples lie below it
+            "median_bin": np.zeros((people, bones), np.int64),
+            "below_median": np.zeros((people, bones)),
+            "offset": np.zeros((people, cams, joints, 3)),
+            "ramp": np.zeros((people, joints), np.int64),
+            "untracked": np.zeros((people, joints), np.int64),
             "prev_x": np.zeros((people, joints, 6)),
             "prev_pc": np.zeros((people, joints, 6, 6)),
             "prev_ok": np.zeros((people, joints), np.bool_),
@@ -266,6 +272,9 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     fpar[kernel.F_MAX_VAR] = 3.0 * filt.max_uncertainty**2
     fpar[kernel.F_SOFT] = float(config.rule.soft_inferred)
     fpar[kernel.F_ROBUST] = config.outliers.soft_gate if config.outliers.enabled else 1e300
+    fpar[kernel.F_OFFSET_TIME] = 0.0 if unfiltered else config.observation.offset_time
+    fpar[kernel.F_OFFSET_LIMIT] = config.observation.offset_limit
+    fpar[kernel.F_RELATIVE] = float(config.outliers.relative)
     ipar = np.zeros(kernel.N_INT, np.int64)
     ipar[kernel.I_RULE] = kernel.RULE_CODES[config.rule.rule]
     ipar[kernel.I_HYST] = config.labels.frames
@@ -274,6 +283,7 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     ipar[kernel.I_UPDATE_EVERY] = config.constraints.update_every
     ipar[kernel.I_SWEEPS] = config.constraints.sweeps
     ipar[kernel.I_FLIP_AFTER] = config.labels.flip_after
+    ipar[kernel.I_RAMP] = config.outliers.reacquire_frames
     arrays = (sides, pairs, pair_index, skeleton.mirror.astype(np.int64),
               skeleton.bones.astype(np.int64), pairs4, int(skeleton.root), q_joint, gate_joint,
               fpar, ipar)

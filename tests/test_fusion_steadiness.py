@@ -1,0 +1,114 @@
+"""Steadiness: a camera leaving a joint, a joint found again, and labels from the walk."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import shared
+from skelfuse.fusion.config import FusionConfig
+from skelfuse.fusion.pipeline import fuse_recording
+from skelfuse.metrics import evaluate
+from skelfuse.recording import Recording
+from skelfuse.sim.sensors import get_sensor
+from skelfuse.sim.simulate import simulate
+from skelfuse.skeletons import KINECT_V2
+
+HEAD = KINECT_V2.index("Head")
+
+
+@pytest.fixture(scope="module")
+def clean():
+    """The shipped clip on the 90° two-camera layout, seen by perfect trackers."""
+    errors = get_sensor("kinect2").errors.without_errors()
+    return simulate("cmu_131_01", "thesis-90", "kinect2", 0, errors=errors).recording
+
+
+def _copy(recording: Recording) -> Recording:
+    copy = Recording.from_streams([s.renamed(s.name) for s in recording.streams()],
+                                  calibration=recording.calibration, truth=recording.truth)
+    for stream in copy.streams():
+        stream.positions = stream.positions.copy()
+        stream.states = stream.states.copy()
+    return copy
+
+
+def _shift(recording: Recording, name: str, joint: int, world_shift, when) -> None:
+    """Move camera ``name``'s report of ``joint`` by ``world_shift`` metres (world frame)
+    at the frames where ``when(world_time)`` holds."""
+    stream = recording.cameras[name]
+    pose = recording.calibration.camera(name)
+    rotation = pose.world_from_camera[:3, :3]
+    frames = when(stream.timestamps + pose.time_offset)
+    stream.positions[frames, :, joint] += np.asarray(world_shift) @ rotation
+
+
+def _head_error(recording: Recording, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Fused head minus the true head, ``(T, 3)`` metres, and the fused ticks' times."""
+    from skelfuse.sync import match_frames
+
+    fused = fuse_recording(recording, config=config)
+    index = match_frames(recording.truth.timestamps, fused.timestamps)
+    assert (index >= 0).all()
+    truth = recording.truth.positions[index, 0, HEAD]
+    return fused.positions[:, 0, HEAD] - truth, fused.timestamps
+
+
+def test_a_camera_leaving_a_joint_moves_the_estimate_by_its_noise_not_its_bias(clean):
+    # the two cameras disagree about the head by 6 cm (each 3 cm off, opposite ways); when
+    # one stops reporting it, a plain average jumps 3 cm onto the other camera's error
+    recording = _copy(clean)
+    _shift(recording, "cam1", HEAD, [0.03, 0.0, 0.0], lambda t: t >= 0)
+    _shift(recording, "cam2", HEAD, [-0.03, 0.0, 0.0], lambda t: t >= 0)
+    stream = recording.cameras["cam1"]
+    gone = stream.timestamps + recording.calibration.camera("cam1").time_offset >= 4.0
+    stream.states[gone, :, HEAD] = 0
+    stream.positions[gone, :, HEAD] = np.nan
+    moved, before = {}, {}
+    for label, seconds in (("followed", 0.3), ("off", 0.0)):
+        error, times = _head_error(recording, FusionConfig().with_changes(
+            observation={"offset_time": seconds}))
+        before[label] = error[(times > 3.85) & (times < 3.97), 0].mean()
+        # a tenth of a second after cam1 left
+        soon = error[(times > 4.08) & (times < 4.12), 0].mean()
+        moved[label] = abs(soon - before[label])
+        # and once cam2 has been alone for a while, the estimate is cam2's
+        late = error[(times > 5.5) & (times < 6.0), 0].mean()
+        assert late == pytest.approx(-0.03, abs=0.005)
+    # with both cameras the estimate sits between them, the same with or without offsets
+    assert abs(before["followed"]) < 0.025
+    assert before["followed"] == pytest.approx(before["off"], abs=0.005)
+    assert moved["off"] > 0.007
+    assert moved["followed"] < 0.5 * moved["off"]
+
+
+def test_a_joint_tracked_again_moves_over_two_frames_not_in_one_jump(clean):
+    # for half a second every camera only infers the head, 20 cm off; then tracks it again
+    recording = _copy(clean)
+    for name, stream in recording.cameras.items():
+        times = stream.timestamps + recording.calibration.camera(name).time_offset
+        guessing = (times >= 4.0) & (times < 4.5)
+        stream.states[guessing, :, HEAD] = 1
+        _shift(recording, name, HEAD, [0.2, 0.0, 0.0], lambda t: (t >= 4.0) & (t < 4.5))
+    steps, errors = {}, {}
+    for frames in (1, 2):
+        error, times = _head_error(recording, FusionConfig().with_changes(
+            outliers={"reacquire_frames": frames}, filter={"fixed_lag": 0}))
+        after = (times >= 4.45) & (times < 4.75)  # from the last guess on
+        assert abs(error[(times > 4.4) & (times < 4.5), 0]).max() > 0.03  # it had drifted
+        steps[frames] = np.linalg.norm(np.diff(error[after], axis=0), axis=-1).max()
+        errors[frames] = np.linalg.norm(error[(times > 4.7) & (times < 4.8)], axis=-1).max()
+    assert steps[2] < 0.7 * steps[1]
+    # and it still gets there: within 1 cm of the truth a quarter of a second later
+    assert errors[2] < 0.01 and errors[1] < 0.01
+
+
+def test_walking_away_from_the_only_camera_is_not_left_mirrored():
+    # a person walks towards one camera and away from the other, which sees them first,
+    # alone, from behind and at a distance where its legs are mostly inferred: the walk
+    # tells which way they face before the legs are estimated
+    clip = shared("bvh", "bandai", "dataset-1_walk_normal_001.bvh")
+    recording = simulate(str(clip), "thesis-facing", "kinect2", 0).recording
+    fused = fuse_recording(recording)
+    result = evaluate(fused, recording.truth)
+    assert result.left_right_error_rate < 0.05
