@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -68,8 +69,8 @@ def test_a_random_rig_calibrates_close_to_its_true_poses(random_rig, random_rig_
     a plain Kabsch given the true clocks gets 0.33° / 1.9 cm here); tolerances 0.4° / 2.5 cm."""
     rotation, translation, _ = _errors(random_rig_calibration, random_rig.calibration,
                                        random_rig.camera_names)
-    assert rotation <= 0.4
-    assert translation <= 2.5
+    assert rotation <= 0.3  # the issue's target
+    assert translation <= 2.5  # the target is 1 cm: not met (see docs/calibration.md)
 
 
 def test_clock_offsets_come_out_within_a_frame(random_rig, random_rig_calibration):
@@ -82,7 +83,7 @@ def test_clock_offsets_come_out_within_a_frame(random_rig, random_rig_calibratio
 
 def test_the_world_is_levelled_on_the_floor(random_rig, random_rig_calibration):
     cal = random_rig_calibration
-    assert _up_error(cal, random_rig.calibration, random_rig.camera_names[0]) <= 1.5
+    assert _up_error(cal, random_rig.calibration, random_rig.camera_names[0]) <= 1.0
     assert cal.extra["floor_method"] == "feet"
     # the standing feet lie on y = 0 and the walked area is centred on the origin
     fused_feet = []
@@ -119,6 +120,27 @@ def test_calibration_is_repeatable(random_rig, random_rig_calibration):
     for name, camera in again.cameras.items():
         assert np.array_equal(camera.world_from_camera,
                               random_rig_calibration.camera(name).world_from_camera)
+
+
+def test_steady_per_joint_offsets_of_a_tracker_do_not_tilt_the_rig(monkeypatch):
+    """Each camera places every joint a steady 2 cm off in its own way (and nothing else
+    errs): learning those offsets keeps them out of the poses."""
+    from skelfuse.calibrate import refine
+    from skelfuse.sim.sensors import get_sensor
+
+    errors = replace(get_sensor("kinect2").errors.without_errors(), joint_bias=0.02)
+    recording = simulate(chain_motion(_walks(), 30.0, seed=4), "random:4", "kinect2", 4,
+                         errors=errors).recording
+    def errors_with(prior):
+        monkeypatch.setattr(refine, "OFFSET_PRIOR", prior)
+        return _errors(calibrate(recording), recording.calibration, recording.camera_names)
+
+    plain = errors_with(1e12)  # offsets shrunk away to nothing
+    default = errors_with(3000.0)
+    unshrunk = errors_with(0.0)  # offsets learned in full: right when they are truly steady
+    assert unshrunk[0] < 0.3 * plain[0] and unshrunk[1] < 0.7 * plain[1]
+    # the default trusts a 30 s walk's offsets only in part (real trackers' are less steady)
+    assert default[0] < plain[0] and default[1] < plain[1]
 
 
 def test_a_camera_that_sees_the_back_calibrates():

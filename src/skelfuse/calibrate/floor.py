@@ -1,8 +1,10 @@
 """The floor, and the world frame it defines.
 
 The feet rest on the floor while they stand: the foot joints of the consensus skeleton, at
-ticks where they are nearly still, lie on a plane parallel to it. The plane is fitted robustly
-(RANSAC over point triples, then iteratively reweighted least squares with Tukey's biweight).
+ticks where they are nearly still, lie on planes parallel to it, one per joint (an ankle
+stands higher than a toe). One normal for those planes is fitted robustly (RANSAC over
+triples of one joint, then iteratively reweighted least squares with Tukey's biweight on the
+points less their joint's centre).
 When the feet are too few, or stood in too small an area to orient a plane, the body's own
 vertical (pelvis to head, averaged) stands in for the floor normal.
 
@@ -24,6 +26,8 @@ __all__ = ["Floor", "fit_floor", "world_frame"]
 
 #: Foot joints slower than this (m/s) are standing.
 STANCE_SPEED = 0.25
+#: ... measured over this many frames either side.
+SPEED_SPAN = 3
 #: RANSAC's plane inlier distance, metres.
 PLANE_TOLERANCE = 0.025
 #: The standing feet must spread at least this far (m, second principal axis) to give a plane.
@@ -49,7 +53,9 @@ def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefini
               rng: np.random.Generator) -> Floor:
     """Floor from ``(K, J, 3)`` consensus joints (reference frame, metres) at ``(K,)`` s."""
     groups = np.array(skeleton.groups)
-    feet = np.flatnonzero(groups == "foot")
+    # the joints that stand: feet, and ankles (a leg joint in some skeletons)
+    feet = np.array([j for j, name in enumerate(skeleton.joint_names)
+                     if groups[j] == "foot" or name.startswith("Ankle")], np.int64)
     head = np.flatnonzero(groups == "head")
     root = skeleton.root
     up_body = np.nanmedian(consensus[:, head].mean(axis=1) - consensus[:, root], axis=0) \
@@ -58,52 +64,93 @@ def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefini
         up_body = np.array([0.0, 1.0, 0.0])
     up_body = up_body / np.linalg.norm(up_body)
     points = np.zeros((0, 3))
+    layer = np.zeros(0, np.int64)
     if feet.size and len(times) > 2:
-        step = np.diff(times)[:, None]
-        speed = np.linalg.norm(np.diff(consensus[:, feet], axis=0), axis=-1) / step
+        # speed over a few frames either side: frame-to-frame noise must not hide a stance
+        reach = max(1, min(SPEED_SPAN, (len(times) - 1) // 2))
+        span = (times[2 * reach:] - times[:-2 * reach])[:, None]
+        speed = np.linalg.norm(consensus[2 * reach:, feet] - consensus[:-2 * reach, feet],
+                               axis=-1) / span
         still = np.zeros((len(times), feet.size), bool)
-        still[1:-1] = (speed[1:] < STANCE_SPEED) & (speed[:-1] < STANCE_SPEED)
+        still[reach:-reach] = speed < STANCE_SPEED
         points = consensus[:, feet][still]
-        points = points[np.isfinite(points).all(axis=1)]
+        layer = np.broadcast_to(np.arange(feet.size), still.shape)[still]
+        finite = np.isfinite(points).all(axis=1)
+        points, layer = points[finite], layer[finite]
     if len(points) >= 30:
-        best, best_count = None, -1
-        triples = rng.integers(0, len(points), size=(500, 3))
-        for triple in points[triples]:
-            normal = np.cross(triple[1] - triple[0], triple[2] - triple[0])
-            length = np.linalg.norm(normal)
-            if length < 1e-9:
-                continue
-            normal /= length
-            count = int((np.abs((points - triple[0]) @ normal) < PLANE_TOLERANCE).sum())
-            if count > best_count:
-                best, best_count = (normal, triple[0]), count
-        if best is not None:
-            normal, centre = best
-            weights = np.ones(len(points))
-            for _ in range(10):  # iteratively reweighted least squares, Tukey's biweight
-                distance = np.abs((points - centre) @ normal)
-                scale = max(1.4826 * float(np.median(distance)), 0.005)
-                u = distance / (4.685 * scale)
-                weights = np.where(u < 1, (1 - u**2) ** 2, 0.0)
-                if weights.sum() < 10:
-                    break
-                centre = weights @ points / weights.sum()
-                spread_matrix = ((points - centre) * weights[:, None]).T @ (points - centre)
-                values, vectors = np.linalg.eigh(spread_matrix / weights.sum())
-                normal = vectors[:, 0]
+        fitted = _layered_plane(points, layer, feet.size, rng)
+        if fitted is not None:
+            normal, centres, weights, values = fitted
             kept = weights > 0
             if kept.sum() >= 30:
                 spread = np.sqrt(np.maximum(values[::-1], 0.0))
                 if spread[1] >= MIN_SPREAD and abs(normal @ up_body) > 0.8:
                     if normal @ up_body < 0:
                         normal = -normal
-                    rms = float(np.sqrt(np.mean(((points[kept] - centre) @ normal) ** 2)))
-                    return Floor(normal, centre, "feet", int(kept.sum()), 1000 * rms)
+                    distance = (points - centres[layer]) @ normal
+                    rms = float(np.sqrt(np.mean(distance[kept] ** 2)))
+                    # the floor through the lowest layer (the foot joints proper)
+                    used = np.bincount(layer[kept], minlength=feet.size) > 0
+                    heights = np.where(used, centres @ normal, np.inf)
+                    return Floor(normal, centres[int(np.argmin(heights))], "feet",
+                                 int(kept.sum()), 1000 * rms)
     # the body's vertical; the floor through the lowest feet
     heights = consensus[:, feet].reshape(-1, 3) @ up_body if feet.size else np.zeros(1)
     heights = heights[np.isfinite(heights)]
     low = float(np.percentile(heights, 5)) if heights.size else 0.0
     return Floor(up_body, up_body * low, "body", len(points), float("nan"))
+
+
+def _layered_plane(points: np.ndarray, layer: np.ndarray, layers: int,
+                   rng: np.random.Generator):
+    """One normal for parallel planes, one per foot joint (an ankle stands higher than a
+    toe, and where each stands more often must not tilt the floor): RANSAC over triples of
+    one joint, then iteratively reweighted least squares (Tukey's biweight) on the points
+    less their own joint's centre. Returns ``(normal, (layers, 3) centres, weights,
+    eigenvalues)`` or None."""
+    members = [np.flatnonzero(layer == i) for i in range(layers)]
+    choices = [m for m in members if len(m) >= 3]
+    if not choices:
+        return None
+    best, best_count = None, -1
+    for _ in range(500):
+        group = choices[int(rng.integers(len(choices)))]
+        triple = points[group[rng.integers(0, len(group), size=3)]]
+        normal = np.cross(triple[1] - triple[0], triple[2] - triple[0])
+        length = np.linalg.norm(normal)
+        if length < 1e-9:
+            continue
+        normal /= length
+        height = points @ normal
+        offsets = np.array([np.median(height[m]) if len(m) else 0.0 for m in members])
+        count = int((np.abs(height - offsets[layer]) < PLANE_TOLERANCE).sum())
+        if count > best_count:
+            best, best_count = normal, count
+    if best is None:
+        return None
+    normal = best
+    height = points @ normal
+    offsets = np.array([np.median(height[m]) if len(m) else 0.0 for m in members])
+    distance = np.abs(height - offsets[layer])
+    centres = np.zeros((layers, 3))
+    weights = np.ones(len(points))
+    values = np.zeros(3)
+    for _ in range(10):
+        scale = max(1.4826 * float(np.median(distance)), 0.005)
+        u = distance / (4.685 * scale)
+        weights = np.where(u < 1, (1 - u**2) ** 2, 0.0)
+        if weights.sum() < 10:
+            break
+        total = np.bincount(layer, weights, minlength=layers)
+        for axis in range(3):
+            centres[:, axis] = np.bincount(layer, weights * points[:, axis], minlength=layers)
+        centres /= np.maximum(total, 1e-12)[:, None]
+        centred = points - centres[layer]
+        spread_matrix = (centred * weights[:, None]).T @ centred
+        values, vectors = np.linalg.eigh(spread_matrix / weights.sum())
+        normal = vectors[:, 0]
+        distance = np.abs(centred @ normal)
+    return normal, centres, weights, values
 
 
 def world_frame(floor: Floor, consensus: np.ndarray, root: int) -> np.ndarray:

@@ -100,16 +100,19 @@ def frame_residuals(a_from_b: np.ndarray, a: np.ndarray, b: np.ndarray, mirror: 
     mapped = b @ rotation + a_from_b[..., None, None, :3, 3]
     out = []
     for order in (slice(None), mirror):
-        d = np.linalg.norm(mapped[..., order, :] - a, axis=-1)  # (..., F, J)
-        ok = np.isfinite(d)
-        med = row_median(d)
+        difference = mapped[..., order, :] - a
+        squared = np.einsum("...k,...k->...", difference, difference)  # (..., F, J)
+        ok = np.isfinite(squared)
+        # the median of the distances, from their squares: sorting needs no square roots
+        med = row_median(squared, root=True)
         med = np.where(ok.sum(axis=-1) >= MIN_JOINTS, med, np.inf)
         out.append(med)
     return out[0], out[1]
 
 
-def row_median(values: np.ndarray) -> np.ndarray:
-    """Median over the last axis of the finite values (NaN where a row has none).
+def row_median(values: np.ndarray, root: bool = False) -> np.ndarray:
+    """Median over the last axis of the finite values (NaN where a row has none); with
+    ``root``, the median of their square roots (values are squared distances).
 
     Rows are short (a skeleton's joints), so sorting beats ``np.nanmedian`` many times over.
     """
@@ -117,6 +120,8 @@ def row_median(values: np.ndarray) -> np.ndarray:
     count = np.isfinite(values).sum(axis=-1)
     low = np.take_along_axis(ordered, np.maximum((count - 1) // 2, 0)[..., None], -1)[..., 0]
     high = np.take_along_axis(ordered, np.maximum(count // 2, 0)[..., None], -1)[..., 0]
+    if root:
+        low, high = np.sqrt(low), np.sqrt(high)
     with np.errstate(invalid="ignore"):
         return np.where(count > 0, (low + high) / 2, np.nan)
 

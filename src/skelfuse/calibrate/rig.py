@@ -290,7 +290,7 @@ def calibrate(
                 take.offsets[c] += _fine_offset(take.tracks[c], take.offsets[c], grid.times,
                                                 refined, c, ticks, mirror)
         used, grids, positions = grid_all()
-        refined = refine_rig(positions, refined.poses, mirror, ref)
+        refined = refine_rig(positions, refined.poses, mirror, ref, offsets=refined.offsets)
     if len(states) > 2:
         # a take that does not fit the rig (a camera knocked, a bad cut) is left out
         _take_residuals(refined, used, grids)
@@ -303,7 +303,7 @@ def calibrate(
                                 "left out")
         if len(used) != sum(t.used for t in states):
             used, grids, positions = grid_all()
-            refined = refine_rig(positions, refined.poses, mirror, ref)
+            refined = refine_rig(positions, refined.poses, mirror, ref, offsets=refined.offsets)
         _take_residuals(refined, used, grids)
 
     consensus = refined.consensus()
