@@ -10,7 +10,51 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["constrain_bones"]
+__all__ = ["BIN", "BINS", "constrain_bones", "learn_bone_lengths"]
+
+#: Bone-length histogram: 2 mm bins up to 1.2 m.
+BIN = 0.002
+BINS = 600
+
+
+@njit(cache=True)
+def learn_bone_lengths(hist, count, median_bin, below_median, learned, measured, tracked,
+                       bones, frame, min_samples, update_every):
+    """One person's bone lengths from one frame: every bone with both ends tracked adds its
+    length in ``measured`` ``(J, 3)`` (this frame's fused measurements, not the constrained
+    estimate, which would only confirm itself) to its histogram ``hist`` ``(B, BINS)``; the
+    learned length ``learned`` ``(B,)`` is the histogram's median once ``min_samples`` are in,
+    re-estimated with every sample while they are few (under ten times that), then every
+    ``update_every`` frames. The median bin is moved from where it was (``median_bin``, with
+    ``below_median`` samples under it), not searched for afresh."""
+    n_bones = bones.shape[0]
+    for i in range(n_bones):
+        a, c = bones[i, 0], bones[i, 1]
+        if tracked[a] and tracked[c]:
+            d = np.sqrt(((measured[c] - measured[a]) ** 2).sum())
+            bin_ = int(d / BIN)
+            if bin_ < hist.shape[1]:
+                hist[i, bin_] += 1.0
+                count[i] += 1
+                if bin_ < median_bin[i]:
+                    below_median[i] += 1.0
+    periodic = frame % update_every == 0
+    for i in range(n_bones):
+        early = count[i] < 10 * min_samples and tracked[bones[i, 0]] and tracked[bones[i, 1]]
+        if (periodic or early) and count[i] >= min_samples:
+            # the first bin whose cumulative count reaches half
+            half = 0.5 * count[i]
+            m = median_bin[i]
+            below = below_median[i]
+            while m > 0 and below >= half:
+                m -= 1
+                below -= hist[i, m]
+            while below + hist[i, m] < half:
+                below += hist[i, m]
+                m += 1
+            median_bin[i] = m
+            below_median[i] = below
+            learned[i] = (m + 0.5) * BIN
 
 
 @njit(cache=True)

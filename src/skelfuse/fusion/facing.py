@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["knee_facing", "label_facing", "mirrored_by_feet", "toe_facing"]
+__all__ = ["knee_facing", "label_facing", "mirrored_by_feet", "swap_sides", "toe_facing"]
 
 
 @njit(cache=True)
@@ -90,3 +90,39 @@ def mirrored_by_feet(points, pairs4):
     if cosine > 0.5:
         return -1
     return 0
+
+
+@njit(cache=True)
+def swap_sides(x, pc, init, last_obs, offset, ramp, untracked, mirror):
+    """Mirror one person's estimate as a whole: every left joint's state ``x`` ``(J, 6)``,
+    covariance ``pc`` ``(J, 6, 6)``, flags and times trade places with its right
+    counterpart's, and so do the cameras' offsets ``offset`` ``(C, J, 3)`` (the cameras'
+    labels flip with it, so each offset stays with the joint it was learned on)."""
+    for j in range(x.shape[0]):
+        jm = mirror[j]
+        if jm <= j:
+            continue
+        for a in range(6):
+            tmp = x[j, a]
+            x[j, a] = x[jm, a]
+            x[jm, a] = tmp
+            for b in range(6):
+                tmp = pc[j, a, b]
+                pc[j, a, b] = pc[jm, a, b]
+                pc[jm, a, b] = tmp
+        flag = init[j]
+        init[j] = init[jm]
+        init[jm] = flag
+        tmp = last_obs[j]
+        last_obs[j] = last_obs[jm]
+        last_obs[jm] = tmp
+        ramp[j] = 0
+        ramp[jm] = 0
+        count = untracked[j]
+        untracked[j] = untracked[jm]
+        untracked[jm] = count
+        for c in range(offset.shape[0]):
+            for a in range(3):
+                tmp = offset[c, j, a]
+                offset[c, j, a] = offset[c, jm, a]
+                offset[c, jm, a] = tmp

@@ -9,9 +9,10 @@ model is thesis §2.4.2 with continuous white-noise acceleration (Bar-Shalom et 
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
-__all__ = ["inverse3", "mahalanobis2", "predict", "update"]
+__all__ = ["inverse3", "mahalanobis2", "predict", "smooth_previous", "update"]
 
 
 @njit(cache=True)
@@ -103,3 +104,39 @@ def mahalanobis2(x, p, z, r, work3, inv3):
         for j in range(3):
             d += (z[i] - x[i]) * inv3[i, j] * (z[j] - x[j])
     return d
+
+
+@njit(cache=True)
+def smooth_previous(out, prev_x, prev_pc, prev_ok, same_person, x, init, pred_x, pred_pp,
+                    dt, zero_velocity, cross, inv3, gain):
+    """The previous tick's positions smoothed with this tick's measurements, into ``out``
+    ``(J, 3)``: one step of the Rauch-Tung-Striebel smoother on positions,
+    ``x(k-1|k) = x(k-1|k-1) + C (x(k|k) - x(k|k-1))`` with
+    ``C = Cov(x(k-1), x(k) | k-1) P(k|k-1)^-1`` and the cross-covariance ``P_pp + dt P_pv`` of
+    the constant-velocity model. ``prev_*`` are the previous tick's filtered state,
+    ``pred_*`` this tick's prediction, ``x`` its filtered state; a joint without both is
+    the previous estimate unsmoothed (NaN where there was none). ``cross``, ``inv3`` and
+    ``gain`` are ``(3, 3)`` work arrays."""
+    for j in range(out.shape[0]):
+        ok = prev_ok[j] and init[j] and same_person
+        if ok:
+            for a in range(3):
+                for b in range(3):
+                    cross[a, b] = prev_pc[j, a, b] + (
+                        0.0 if zero_velocity else dt * prev_pc[j, a, 3 + b])
+            ok = inverse3(pred_pp[j], inv3)
+        if ok:
+            for a in range(3):
+                for b in range(3):
+                    s = 0.0
+                    for m in range(3):
+                        s += cross[a, m] * inv3[m, b]
+                    gain[a, b] = s
+            for a in range(3):
+                s = prev_x[j, a]
+                for b in range(3):
+                    s += gain[a, b] * (x[j, b] - pred_x[j, b])
+                out[j, a] = s
+        else:
+            for a in range(3):
+                out[j, a] = prev_x[j, a] if prev_ok[j] else np.nan

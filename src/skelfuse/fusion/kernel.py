@@ -19,10 +19,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .bones import constrain_bones
+from .bones import constrain_bones, learn_bone_lengths
 from .config import RULES
-from .facing import label_facing, mirrored_by_feet
-from .kalman import inverse3, mahalanobis2, predict, update
+from .facing import label_facing, mirrored_by_feet, swap_sides
+from .kalman import inverse3, mahalanobis2, predict, smooth_previous, update
+from .labels import relabel
 
 # indices into the float parameter vector
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
@@ -36,10 +37,6 @@ N_INT = 8
 
 #: Update rule name -> the code the kernel branches on (0 covariance ... 5 extended best).
 RULE_CODES = {name: code for code, name in enumerate(RULES)}
-
-#: Bone-length histogram: 2 mm bins up to 1.2 m.
-BIN = 0.002
-BINS = 600
 
 
 @njit(cache=True)
@@ -298,86 +295,9 @@ def fuse_ticks(
             # left/right labels of every camera against the estimate; a person not yet
             # estimated takes the best camera's labels, each camera agreeing as a whole
             if fpar[F_AUTO_LABEL] > 0.5 and best_cam >= 0:
-                fresh = True
-                for j in range(n_joints):
-                    if init[p, j]:
-                        fresh = False
-                        break
-                reference = best_cam
-                if fresh:
-                    # prefer the best camera whose labels agree with its toes (it sees the
-                    # front); a camera behind the person reports it mirrored
-                    reference, reference_score, reference_mirrored = -1, -1.0, False
-                    for c in range(n_cams):
-                        b = body_of[p, c]
-                        if b < 0:
-                            continue
-                        verdict = mirrored_by_feet(obs[k, c, b], pairs4)
-                        score = scores[k, c, b] + (1.0 if verdict < 0 else 0.0)
-                        if score > reference_score:
-                            reference, reference_score = c, score
-                            reference_mirrored = verdict > 0
-                    for i in range(n_pairs):
-                        flags[p, reference, i] = reference_mirrored
-                        pending[p, reference, i] = 0
-                bb = body_of[p, reference]
-                for c in range(n_cams):
-                    b = body_of[p, c]
-                    if b < 0 or (fresh and c == reference):
-                        continue
-                    total_straight, total_crossed = 0.0, 0.0
-                    n_compared = 0
-                    for i in range(n_pairs):
-                        left = pair_of[i, 0]
-                        right = pair_of[i, 1]
-                        if states[k, c, b, left] == 0 or states[k, c, b, right] == 0:
-                            continue
-                        if fresh:
-                            if states[k, reference, bb, left] == 0 or \
-                                    states[k, reference, bb, right] == 0:
-                                continue
-                            swap = flags[p, reference, i]
-                            rl = obs[k, reference, bb, right if swap else left]
-                            rr = obs[k, reference, bb, left if swap else right]
-                        elif init[p, left] and init[p, right]:
-                            rl = x[p, left, :3]
-                            rr = x[p, right, :3]
-                        else:
-                            continue
-                        ol = obs[k, c, b, left]
-                        orr = obs[k, c, b, right]
-                        straight = (np.sqrt(((ol - rl) ** 2).sum())
-                                    + np.sqrt(((orr - rr) ** 2).sum()))
-                        crossed = (np.sqrt(((ol - rr) ** 2).sum())
-                                   + np.sqrt(((orr - rl) ** 2).sum()))
-                        total_straight += straight
-                        total_crossed += crossed
-                        n_compared += 1
-                    if fresh:
-                        mirrored = total_crossed < total_straight
-                        for i in range(n_pairs):
-                            flags[p, c, i] = mirrored
-                            pending[p, c, i] = 0
-                    elif n_compared > 0:
-                        # a tracker mirrors a whole skeleton: the camera's pairs decide
-                        # together, which no single noisy pair can sway
-                        if flags[p, c, 0]:
-                            current, other = total_crossed, total_straight
-                        else:
-                            current, other = total_straight, total_crossed
-                        if other < current - fpar[F_MARGIN] * np.sqrt(n_compared):
-                            pending[p, c, 0] += 1
-                            if pending[p, c, 0] >= ipar[I_HYST]:
-                                flipped = not flags[p, c, 0]
-                                for i in range(n_pairs):
-                                    flags[p, c, i] = flipped
-                                pending[p, c, 0] = 0
-                                # what it learned of the relabelled joints no longer holds
-                                for jj in range(n_joints):
-                                    if pair_index[jj] >= 0:
-                                        offset[p, c, jj] = 0.0
-                        else:
-                            pending[p, c, 0] = 0
+                relabel(obs[k], states[k], scores[k], body_of[p], flags[p], pending[p],
+                        offset[p], x[p], init[p], best_cam, pairs4, pair_of, pair_index,
+                        fpar[F_MARGIN], ipar[I_HYST])
             # best camera per side for the extended best-camera rule
             best_left, best_right = best_cam, best_cam
             if rule == 5:
@@ -629,39 +549,10 @@ def fuse_ticks(
                 ps_f[k, p] = pc[p]
             # ---- bone lengths: learn from frames with both ends tracked, then constrain
             if fpar[F_CONSTRAIN] > 0.5:
-                for i in range(n_bones):
-                    a, c = bones[i, 0], bones[i, 1]
-                    if tracked_now[p, a] and tracked_now[p, c]:
-                        # learn from this frame's measurements, not from the constrained
-                        # estimate, which would only confirm itself
-                        d = np.sqrt(((measured[p, c] - measured[p, a]) ** 2).sum())
-                        bin_ = int(d / BIN)
-                        if bin_ < hist.shape[2]:
-                            hist[p, i, bin_] += 1.0
-                            hist_count[p, i] += 1
-                            if bin_ < median_bin[p, i]:
-                                below_median[p, i] += 1.0
                 seen[p, 3] += 1.0  # this person's own frame count
-                periodic = int(seen[p, 3]) % ipar[I_UPDATE_EVERY] == 0
-                for i in range(n_bones):
-                    # early on every new sample counts; later, re-estimate now and then
-                    early = hist_count[p, i] < 10 * ipar[I_MIN_SAMPLES] and \
-                        tracked_now[p, bones[i, 0]] and tracked_now[p, bones[i, 1]]
-                    if (periodic or early) and hist_count[p, i] >= ipar[I_MIN_SAMPLES]:
-                        # the median bin (the first whose cumulative count reaches half),
-                        # moved from where it was: below_median counts the samples under it
-                        half = 0.5 * hist_count[p, i]
-                        m = median_bin[p, i]
-                        below = below_median[p, i]
-                        while m > 0 and below >= half:
-                            m -= 1
-                            below -= hist[p, i, m]
-                        while below + hist[p, i, m] < half:
-                            below += hist[p, i, m]
-                            m += 1
-                        median_bin[p, i] = m
-                        below_median[p, i] = below
-                        learned[p, i] = (m + 0.5) * BIN
+                learn_bone_lengths(hist[p], hist_count[p], median_bin[p], below_median[p],
+                                   learned[p], measured[p], tracked_now[p], bones,
+                                   int(seen[p, 3]), ipar[I_MIN_SAMPLES], ipar[I_UPDATE_EVERY])
                 constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
                                 fpar[F_STIFFNESS], ipar[I_SWEEPS])
             # ---- an estimate whose labels face against its toes (or bent knees) for a while
@@ -707,33 +598,8 @@ def fuse_ticks(
                     needed = max(3, needed // 3)
                 if against_feet[p] >= needed:
                     against_feet[p] = 0
-                    for j in range(n_joints):
-                        jm = mirror[j]
-                        if jm > j:
-                            for a in range(6):
-                                tmp = x[p, j, a]
-                                x[p, j, a] = x[p, jm, a]
-                                x[p, jm, a] = tmp
-                                for bb in range(6):
-                                    tmp = pc[p, j, a, bb]
-                                    pc[p, j, a, bb] = pc[p, jm, a, bb]
-                                    pc[p, jm, a, bb] = tmp
-                            flag = init[p, j]
-                            init[p, j] = init[p, jm]
-                            init[p, jm] = flag
-                            tmp = last_obs[p, j]
-                            last_obs[p, j] = last_obs[p, jm]
-                            last_obs[p, jm] = tmp
-                            ramp[p, j] = 0
-                            ramp[p, jm] = 0
-                            tmp2 = untracked[p, j]
-                            untracked[p, j] = untracked[p, jm]
-                            untracked[p, jm] = tmp2
-                            for c in range(n_cams):
-                                for a in range(3):
-                                    tmp = offset[p, c, j, a]
-                                    offset[p, c, j, a] = offset[p, c, jm, a]
-                                    offset[p, c, jm, a] = tmp
+                    swap_sides(x[p], pc[p], init[p], last_obs[p], offset[p], ramp[p],
+                               untracked[p], mirror)
                     for c in range(n_cams):
                         for i in range(n_pairs):
                             flags[p, c, i] = not flags[p, c, i]
@@ -751,35 +617,11 @@ def fuse_ticks(
                     init[p, j] = False
                 for a in range(3):
                     out[k, p, j, a] = x[p, j, a] if init[p, j] else np.nan
-            # ---- the previous tick, smoothed with this one (Rauch-Tung-Striebel, one step,
-            # on positions: x(k-1|k) = x(k-1|k-1) + C (x(k|k) - x(k|k-1)), with
-            # C = Cov(x(k-1), x(k) | k-1) P(k|k-1)^-1 and the cross-covariance
-            # P_pp + dt P_pv of the constant-velocity model)
+            # ---- the previous tick, smoothed with this one (one Rauch-Tung-Striebel step)
             lagged_ids[k, p] = prev_id[p]
-            for j in range(n_joints):
-                smooth_ok = prev_ok[p, j] and init[p, j] and prev_id[p] == person_ids[p]
-                if smooth_ok:
-                    dt = dt_person[p]
-                    for a in range(3):
-                        for bb in range(3):
-                            cross[a, bb] = prev_pc[p, j, a, bb] + (
-                                0.0 if zero_velocity else dt * prev_pc[p, j, a, 3 + bb])
-                    smooth_ok = inverse3(pred_pp[p, j], inv3)
-                if smooth_ok:
-                    for a in range(3):
-                        for bb in range(3):
-                            s = 0.0
-                            for m in range(3):
-                                s += cross[a, m] * inv3[m, bb]
-                            gain3[a, bb] = s
-                    for a in range(3):
-                        s = prev_x[p, j, a]
-                        for bb in range(3):
-                            s += gain3[a, bb] * (x[p, j, bb] - pred_x[p, j, bb])
-                        lagged[k, p, j, a] = s
-                else:
-                    for a in range(3):
-                        lagged[k, p, j, a] = prev_x[p, j, a] if prev_ok[p, j] else np.nan
+            smooth_previous(lagged[k, p], prev_x[p], prev_pc[p], prev_ok[p],
+                            prev_id[p] == person_ids[p], x[p], init[p], pred_x[p], pred_pp[p],
+                            dt_person[p], zero_velocity, cross, inv3, gain3)
             if fpar[F_CONSTRAIN] > 0.5:
                 constrain_bones(lagged[k, p], prev_pc[p], prev_ok[p], learned[p], bones,
                                 fpar[F_TOL], fpar[F_STIFFNESS], ipar[I_SWEEPS])

@@ -18,6 +18,7 @@ from ..errors import InputError
 from ..recording import PoseSequence, Recording
 from ..skeletons import SkeletonDefinition, get_skeleton
 from . import kernel
+from .bones import BINS
 from .config import FusionConfig
 from .observe import (
     CameraFrame,
@@ -112,7 +113,7 @@ class Fuser:
             "walk": np.zeros((people, 5)),
             # last estimated pelvis x, z and its time; the person's frame count
             "seen": np.tile(np.array([0.0, 0.0, -1e300, 0.0]), (people, 1)),
-            "hist": np.zeros((people, bones, kernel.BINS)),
+            "hist": np.zeros((people, bones, BINS)),
             "hist_count": np.zeros((people, bones), np.int64),
             "learned": np.zeros((people, bones)),
             # the learned length's histogram bin, and how many samples lie below it
