@@ -132,10 +132,12 @@ def _labelled(b: np.ndarray, crossed: np.ndarray, mirror: np.ndarray) -> np.ndar
 
 def fit_pair(a: np.ndarray, b: np.ndarray, mirror: np.ndarray, rng: np.random.Generator,
              min_frames: int = 10, *, hypotheses: int = HYPOTHESES,
-             scored: int = SCORED_FRAMES) -> PairFit | None:
+             scored: int = SCORED_FRAMES, refinements: int = 4) -> PairFit | None:
     """Pose of camera b in camera a's frame from ``(F, J, 3)`` joints both saw at the same
     times (NaN where a camera did not track a joint); ``mirror`` ``(J,)`` maps each joint to
     its left/right counterpart. None when fewer than ``min_frames`` frames support a pose.
+    ``hypotheses`` frames are tried, each scored on ``scored`` frames; the winner is refined
+    at most ``refinements`` times.
     """
     shared = (np.isfinite(a[..., 0]) & np.isfinite(b[..., 0])).sum(axis=1)
     usable = np.flatnonzero(shared >= MIN_JOINTS)
@@ -162,7 +164,7 @@ def fit_pair(a: np.ndarray, b: np.ndarray, mirror: np.ndarray, rng: np.random.Ge
     frames = np.zeros(len(a), bool)
     is_crossed = np.zeros(len(a), bool)
     fit = None
-    for _ in range(4):
+    for _ in range(refinements):
         straight, crossed = frame_residuals(pose, a[usable], b[usable], mirror)
         residual = np.minimum(straight, crossed)
         is_crossed[usable] = crossed < straight

@@ -72,7 +72,8 @@ def _best_candidate(a: Track, b: Track, mirror: np.ndarray, rng) -> tuple[float,
     best = (0.0, 0.0, None)
     for candidate in candidate_offsets(a, b):
         pa, pb = _pair_points(a, b, 0.0, candidate.offset)
-        fit = fit_pair(pa, pb, mirror, rng, hypotheses=16, scored=120)
+        # a quick fit: enough to tell a right offset from a wrong one
+        fit = fit_pair(pa, pb, mirror, rng, hypotheses=16, scored=120, refinements=2)
         if fit is None:
             continue
         support = fit.n_frames / max(fit.median_mm, 1.0)
