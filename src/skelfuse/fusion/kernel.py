@@ -132,6 +132,7 @@ def fuse_ticks(
     rk = np.empty((n_cams, 3, 3))
     keep = np.zeros(n_cams, np.bool_)
     used = np.zeros(n_cams, np.bool_)
+    tracked_c = np.zeros(n_cams, np.bool_)
     source = np.zeros(n_cams, np.int64)
     tracked_now = np.zeros((n_people, n_joints), np.bool_)
     pred_x = np.zeros((n_people, n_joints, 3))
@@ -345,6 +346,7 @@ def fuse_ticks(
                         src = mirror[j]
                     source[c] = src
                     s = states[k, c, b, src]
+                    tracked_c[c] = s == 2
                     if s == 0:
                         continue
                     used[c] = True
@@ -542,6 +544,9 @@ def fuse_ticks(
                 last_obs[p, j] = t
                 if any_tracked and (tracked_kept or restart):
                     tracked_now[p, j] = True
+                for c in range(n_cams):
+                    # only tracked reports teach an offset (an inferred guess errs anyhow)
+                    keep[c] = keep[c] and used[c] and tracked_c[c]
                 _follow_offsets(offset[p, :, j], keep, zraw, raw_z, restart, alpha,
                                 fpar[F_OFFSET_LIMIT])
             if store:  # the smoother works on the filter's own states, before constraints
