@@ -51,6 +51,29 @@ def on_true_clocks(recording: Recording) -> Recording:
     return Recording.from_streams(streams)
 
 
+def fused_mpjpe(recording: Recording, calibration) -> float:
+    """MPJPE (mm) of the default fusion with ``calibration``, after putting its output on the
+    world clock (a calibration's clock is its reference camera's) and aligning it rigidly to
+    the truth (its world is its own: floor and heading)."""
+    from skelfuse.fusion.pipeline import fuse_recording
+    from skelfuse.geometry import apply, kabsch
+    from skelfuse.metrics import align_to_truth
+    from skelfuse.recording import PoseSequence
+
+    fused = fuse_recording(recording, calibration)
+    reference = calibration.extra.get("reference") or recording.camera_names[0]
+    shift = recording.calibration.camera(reference).time_offset \
+        - calibration.camera(reference).time_offset
+    fused = PoseSequence(fused.timestamps + shift, fused.positions, fused.person_ids,
+                         fused.skeleton)
+    truth = recording.truth
+    est = align_to_truth(fused, truth).positions.reshape(-1, 3)
+    ref = truth.positions.reshape(-1, 3)
+    ok = np.isfinite(est).all(axis=1) & np.isfinite(ref).all(axis=1)
+    aligned = apply(kabsch(est[ok], ref[ok]), est[ok])
+    return 1000 * float(np.linalg.norm(aligned - ref[ok], axis=1).mean())
+
+
 def main() -> None:
     walks = sorted(str(p) for p in DATA.glob("bvh/**/*walk*.bvh")) or ["sample"]
     print(f"calibration, {time.strftime('%Y-%m-%d')}, Kinect v2 simulated, 40 s walk-around")
@@ -78,6 +101,16 @@ def main() -> None:
     started = time.perf_counter()
     calibrate(recording)
     print(f"60 s, 4 cameras (around-4): {time.perf_counter() - started:.1f} s")
+
+    recording = simulate(chain_motion(walks, 40.0, seed=3), "ring:8", "kinect2", 3).recording
+    started = time.perf_counter()
+    cal = calibrate(recording)
+    seconds = time.perf_counter() - started
+    rot, trans, clock = pair_errors(cal, recording.calibration, recording.camera_names)
+    own = fused_mpjpe(recording, cal)
+    true = fused_mpjpe(recording, recording.calibration)
+    print(f"40 s, 8 cameras (ring:8): rot {rot:.2f}°, trans {trans:.2f} cm, clock {clock:.2f} fr, "
+          f"{seconds:.1f} s; fused MPJPE {own:.1f} mm with it, {true:.1f} mm with the true poses")
 
     azure = DATA / "azure_kinect_dual"
     if azure.exists():

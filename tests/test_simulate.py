@@ -10,6 +10,7 @@ import pytest
 from conftest import shared
 from skelfuse.calibration import read_calibration
 from skelfuse.cli import main
+from skelfuse.errors import InputError
 from skelfuse.io import read_file, read_recording
 from skelfuse.io.csv import read_csv
 from skelfuse.sim.rigs import PRESETS, make_rig
@@ -59,7 +60,7 @@ def test_calibration_holds_the_true_extrinsics_and_clock_offsets():
         assert camera.time_offset != 0.0
 
 
-@pytest.mark.parametrize("rig", [*PRESETS, "random:3"])
+@pytest.mark.parametrize("rig", [*PRESETS, "random:3", "ring:8"])
 def test_rigs_look_at_the_actor(rig):
     for pose in make_rig(rig).values():
         forward = pose[:3, 2]
@@ -67,6 +68,16 @@ def test_rigs_look_at_the_actor(rig):
         cosine = forward @ to_centre / np.linalg.norm(to_centre)
         assert cosine > 0.99
         assert np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3))
+
+
+def test_a_ring_spreads_its_cameras_evenly_and_bad_names_are_clear():
+    ring = make_rig("ring:8")
+    assert list(ring) == [f"cam{k}" for k in range(1, 9)]
+    azimuths = sorted(np.degrees(np.arctan2(p[0, 3], p[2, 3])) % 360 for p in ring.values())
+    assert np.allclose(np.diff(azimuths), 45.0)
+    for bad in ("ring:0", "ring:17", "ring:x"):
+        with pytest.raises(InputError, match="ring:N with 1 to 16 cameras"):
+            make_rig(bad)
 
 
 def test_thesis_facing_rig_has_one_camera_seeing_the_back():

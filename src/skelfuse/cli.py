@@ -242,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a BVH file or a shipped clip name (cmu_131_01)")
     simulate.add_argument("--rig", required=True, metavar="RIG",
                           help="front-1, thesis-90, thesis-facing, front-3, around-4, "
-                          "azure-pair or random:SEED")
+                          "azure-pair, random:SEED or ring:N")
     simulate.add_argument("--sensor", default="kinect2", choices=["kinect1", "kinect2", "azure"])
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     simulate.add_argument("--people", type=int, default=1, help="people in the scene")

@@ -285,11 +285,7 @@ def calibrate(
     if time_offsets:
         # the last sub-frame correction of each clock against the others' consensus
         for take, ticks, grid in _spans(used, grids):
-            for c in range(n):
-                if c == ref:
-                    continue
-                take.offsets[c] += _fine_offset(take.tracks[c], take.offsets[c], grid.times,
-                                                refined, c, ticks, mirror)
+            _refine_clocks(take, grid.times, refined, ticks, mirror, ref)
         used, grids, positions = grid_all()
         refined = refine_rig(positions, refined.poses, mirror, ref, offsets=refined.offsets)
     if len(states) > 2:
@@ -358,6 +354,29 @@ def _take_residuals(refined, used: list[_Take], grids: list) -> None:
         d = distances[:, ticks]
         d = d[np.isfinite(d)]
         take.residual_mm = 1000 * float(np.median(d)) if d.size else float("nan")
+
+
+def _refine_clocks(take: _Take, times: np.ndarray, refined, ticks: slice,
+                   mirror: np.ndarray, ref: int) -> None:
+    """Sub-frame clock corrections of one take, every camera against the others' consensus.
+
+    The reference camera is measured too: with many cameras, the others' consensus is mostly
+    the others, so they could agree among themselves and drift from the reference together.
+    A camera whose clock is off by e against the mean error of the k cameras measures a shift
+    of about (k e_c - sum e) / (k - 1); so the corrections are (shift_c - shift_ref)(k - 1)/k.
+    Frame-indexed takes (no timestamps) move by whole frames against the reference only."""
+    cams = [c for c, track in enumerate(take.tracks) if np.isfinite(track.positions).any()]
+    shifts = {c: _fine_offset(take.tracks[c], take.offsets[c], times, refined, c, ticks, mirror)
+              for c in cams if c != ref or not take.tracks[c].nominal}
+    if ref not in shifts or len(cams) < 2:
+        for c, shift in shifts.items():
+            if c != ref:
+                take.offsets[c] += shift
+        return
+    scale = (len(cams) - 1) / len(cams)
+    for c, shift in shifts.items():
+        if c != ref:
+            take.offsets[c] += (shift - shifts[ref]) * scale
 
 
 def _fine_offset(track: Track, offset: float, times: np.ndarray, refined, c: int,

@@ -12,6 +12,7 @@ y up with the floor at y = 0, and the actor starts at the origin facing +z. Pres
 ``around-4``       four cameras at 90° steps all around
 ``azure-pair``     two cameras 38° apart at 1.8 m, like the shared Azure Kinect recordings
 ``random:SEED``    2–4 cameras at random places around the actor, from a seed
+``ring:N``         N cameras (1–16) at equal steps all around, the first in front
 =================  ==========================================================================
 """
 
@@ -100,6 +101,14 @@ def make_rig(
             h = rng.uniform(0.6, 1.8)
             rig.update({f"cam{k + 1}": _ring((azimuth,), d, centre, heights=(h,))["cam1"]})
         return rig
+    if name.startswith("ring:"):
+        try:
+            count = int(name.split(":", 1)[1])
+        except ValueError:
+            count = 0
+        if not 1 <= count <= 16:
+            raise InputError(f"ring rigs are named ring:N with 1 to 16 cameras, got {name!r}")
+        return _ring(tuple(360.0 * k / count for k in range(count)), distance, centre)
     raise InputError(
-        f"unknown rig {name!r} (expected one of {', '.join(PRESETS)} or random:SEED)"
+        f"unknown rig {name!r} (expected one of {', '.join(PRESETS)}, random:SEED or ring:N)"
     )
