@@ -2,7 +2,7 @@
 
 Run from the project root:  python benchmarks/bench_fusion.py
 
-Online: ``Fuser.step`` on every tick of a simulated four-camera recording (Kinect v2, 25
+Online: ``Fuser.step`` on every tick of simulated four- and eight-camera recordings (Kinect v2, 25
 joints), median and 95th percentile. Offline: ``Fuser.run`` over three cameras, frames per
 second, the recording repeated to about a minute so fixed costs do not dominate. The numba
 kernel's one-time compile (cached on disk after the first run) is reported separately.
@@ -36,17 +36,9 @@ def _longer(recording: Recording, times: int) -> Recording:
     return Recording.from_streams(streams, calibration=recording.calibration)
 
 
-def main() -> None:
-    print(f"skelfuse fusion benchmark — {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
-          f"{os.cpu_count()} cores, Python {platform.python_version()}")
-    four = simulate("cmu_131_01", "around-4", "kinect2", 0).recording
-    start = time.perf_counter()
-    fuser = Fuser(four.camera_names, [s.skeleton for s in four.streams()], four.calibration)
-    fuser.run(four)
-    print(f"  first run, including loading or compiling the kernel: "
-          f"{time.perf_counter() - start:.2f} s")
-
-    raw = frames_from_recording(four, four.calibration)
+def _step_times(fuser: Fuser, recording: Recording) -> np.ndarray:
+    """Milliseconds per ``Fuser.step`` over every tick of ``recording``, three passes."""
+    raw = frames_from_recording(recording, recording.calibration)
     times = []
     for _ in range(3):
         fuser.reset()
@@ -57,8 +49,26 @@ def main() -> None:
             begin = time.perf_counter()
             fuser.step(tick, frameset)
             times.append(time.perf_counter() - begin)
-    times = np.array(times) * 1000
+    return np.array(times) * 1000
+
+
+def main() -> None:
+    print(f"skelfuse fusion benchmark — {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
+          f"{os.cpu_count()} cores, Python {platform.python_version()}")
+    four = simulate("cmu_131_01", "around-4", "kinect2", 0).recording
+    start = time.perf_counter()
+    fuser = Fuser(four.camera_names, [s.skeleton for s in four.streams()], four.calibration)
+    fuser.run(four)
+    print(f"  first run, including loading or compiling the kernel: "
+          f"{time.perf_counter() - start:.2f} s")
+
+    times = _step_times(fuser, four)
     print(f"  online step, 4 cameras × 25 joints: median {np.median(times):.3f} ms, "
+          f"p95 {np.percentile(times, 95):.3f} ms")
+    eight = simulate("cmu_131_01", "ring:8", "kinect2", 0).recording
+    times = _step_times(Fuser(eight.camera_names, [s.skeleton for s in eight.streams()],
+                              eight.calibration), eight)
+    print(f"  online step, 8 cameras × 25 joints: median {np.median(times):.3f} ms, "
           f"p95 {np.percentile(times, 95):.3f} ms")
 
     three = _longer(simulate("cmu_131_01", "front-3", "kinect2", 0).recording, 8)
