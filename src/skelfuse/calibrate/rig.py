@@ -45,7 +45,8 @@ __all__ = ["calibrate"]
 
 #: Sub-frame steps tried around a clock offset (in frame periods).
 FINE_STEPS = np.array([-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0])
-
+#: Candidate clock offsets are told apart on at most about this many frames of the pair.
+CANDIDATE_FRAMES = 600
 
 #: A take whose residual exceeds this many times the takes' median is left out.
 TAKE_OUTLIER = 2.5
@@ -72,11 +73,14 @@ def _best_candidate(a: Track, b: Track, mirror: np.ndarray, rng) -> tuple[float,
     best = (0.0, 0.0, None)
     for candidate in candidate_offsets(a, b):
         pa, pb = _pair_points(a, b, 0.0, candidate.offset)
-        # a quick fit: enough to tell a right offset from a wrong one
-        fit = fit_pair(pa, pb, mirror, rng, hypotheses=16, scored=120, refinements=2)
+        # a quick fit on at most CANDIDATE_FRAMES frames: enough to tell a right offset from
+        # a wrong one
+        every = max(1, len(pa) // CANDIDATE_FRAMES)
+        fit = fit_pair(pa[::every], pb[::every], mirror, rng, hypotheses=16, scored=120,
+                       refinements=2)
         if fit is None:
             continue
-        support = fit.n_frames / max(fit.median_mm, 1.0)
+        support = every * fit.n_frames / max(fit.median_mm, 1.0)
         if support > best[0]:
             best = (support, candidate.offset, fit)
     support, offset, fit = best
