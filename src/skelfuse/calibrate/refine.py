@@ -175,7 +175,8 @@ def refine_rig(
                 learned = _joint_offsets(source, apply(invert(poses[c]), others[c]), w)
                 changed = max(changed, float(np.abs(learned - offsets[c]).max()))
                 offsets[c] = learned
-        if changed < 1e-5 and iteration > OFFSET_START:
+        # settled: no pose entry or offset moved by 0.1 mm (or 0.006°) this pass
+        if changed < 1e-4 and iteration > OFFSET_START:
             break
     # what is reported (residuals, the consensus the floor stands on) is the poses' alone
     for c in range(cams):
