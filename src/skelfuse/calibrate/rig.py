@@ -47,6 +47,8 @@ __all__ = ["calibrate"]
 FINE_STEPS = np.array([-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0])
 #: Candidate clock offsets are told apart on at most about this many frames of the pair.
 CANDIDATE_FRAMES = 600
+#: Passes of the sub-frame clock correction (the second takes random:0 from 0.61 frame to 0.07).
+CLOCK_PASSES = 2
 
 #: A take whose residual exceeds this many times the takes' median is left out.
 TAKE_OUTLIER = 2.5
@@ -287,11 +289,13 @@ def calibrate(
     used, grids, positions = grid_all()
     refined = refine_rig(positions, poses, mirror, ref)
     if time_offsets:
-        # the last sub-frame correction of each clock against the others' consensus
-        for take, ticks, grid in _spans(used, grids):
-            _refine_clocks(take, grid.times, refined, ticks, mirror, ref)
-        used, grids, positions = grid_all()
-        refined = refine_rig(positions, refined.poses, mirror, ref, offsets=refined.offsets)
+        # the last sub-frame corrections of each clock against the others' consensus: twice,
+        # since each camera is measured against the others' clocks as they stood
+        for _ in range(CLOCK_PASSES):
+            for take, ticks, grid in _spans(used, grids):
+                _refine_clocks(take, grid.times, refined, ticks, mirror, ref)
+            used, grids, positions = grid_all()
+            refined = refine_rig(positions, refined.poses, mirror, ref, offsets=refined.offsets)
     if len(states) > 2:
         # a take that does not fit the rig (a camera knocked, a bad cut) is left out
         _take_residuals(refined, used, grids)
