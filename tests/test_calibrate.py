@@ -194,6 +194,11 @@ def test_bad_requests_are_clear_errors(random_rig):
         calibrate(one)
     with pytest.raises(InputError, match="same cameras"):
         calibrate([random_rig, one])
+    first = random_rig.streams()[0]
+    copied = Recording.from_streams([first, first.renamed("copy")])
+    with pytest.raises(InputError, match=f"cameras {first.name} and copy hold the same data: "
+                                         "nothing to calibrate"):
+        calibrate(copied)
 
 
 def test_the_two_azure_sets_calibrate_alike():

@@ -58,8 +58,12 @@ def fit_floor(consensus: np.ndarray, times: np.ndarray, skeleton: SkeletonDefini
                      if groups[j] == "foot" or name.startswith("Ankle")], np.int64)
     head = np.flatnonzero(groups == "head")
     root = skeleton.root
-    up_body = np.nanmedian(consensus[:, head].mean(axis=1) - consensus[:, root], axis=0) \
-        if head.size else np.array([0.0, 1.0, 0.0])
+    up_body = np.array([0.0, 1.0, 0.0])
+    if head.size:
+        rise = consensus[:, head].mean(axis=1) - consensus[:, root]
+        rise = rise[np.isfinite(rise).all(axis=1)]
+        if len(rise):
+            up_body = np.median(rise, axis=0)
     if not np.isfinite(up_body).all() or np.linalg.norm(up_body) < 1e-6:
         up_body = np.array([0.0, 1.0, 0.0])
     up_body = up_body / np.linalg.norm(up_body)

@@ -77,7 +77,7 @@ def assess(refined: Refined, names: list[str], skeleton: SkeletonDefinition, per
                           key=lambda p: pairs[p]["frames_shared"], default=None)
             other = [n for n in (partner or "").split("-") if n != name]
             where = f"{name} and {other[0]}" if other else name
-            advice.append(f"camera {name} shares only {seconds:.0f} s of view with the others: "
+            advice.append(f"camera {name} shares only {seconds:.1f} s of view with the others: "
                           f"walk where cameras {where} both see you, for 30 s or more")
     for pair, entry in pairs.items():
         median = entry["median_mm"]

@@ -249,6 +249,12 @@ def calibrate(
     n = len(names)
     if n < 2:
         raise InputError("calibration needs at least two cameras")
+    left = [sum(np.isfinite(track.positions).any() for track in tracks) for tracks in takes]
+    if max(left) < 2:
+        # every take lost its views to copies: nothing is left to calibrate
+        raise InputError(warnings[0].split(": ", 1)[1].replace("; both are left out of this "
+                                                               "take", ": nothing to calibrate")
+                         if warnings else "no two cameras have data to calibrate from")
     reference = names[0] if reference is None else reference
     if reference not in names:
         raise InputError(f"reference camera {reference!r} is not an input "
