@@ -52,12 +52,11 @@ def on_true_clocks(recording: Recording) -> Recording:
 
 
 def fused_mpjpe(recording: Recording, calibration) -> float:
-    """MPJPE (mm) of the default fusion with ``calibration``, after putting its output on the
-    world clock (a calibration's clock is its reference camera's) and aligning it rigidly to
-    the truth (its world is its own: floor and heading)."""
+    """MPJPE (mm) of the default fusion with ``calibration``, its output put on the world
+    clock (a calibration's clock is its reference camera's) and aligned rigidly to the truth
+    (its world is its own: floor and heading)."""
     from skelfuse.fusion.pipeline import fuse_recording
-    from skelfuse.geometry import apply, kabsch
-    from skelfuse.metrics import align_to_truth
+    from skelfuse.metrics import rigid_mpjpe_mm
     from skelfuse.recording import PoseSequence
 
     fused = fuse_recording(recording, calibration)
@@ -66,12 +65,7 @@ def fused_mpjpe(recording: Recording, calibration) -> float:
         - calibration.camera(reference).time_offset
     fused = PoseSequence(fused.timestamps + shift, fused.positions, fused.person_ids,
                          fused.skeleton)
-    truth = recording.truth
-    est = align_to_truth(fused, truth).positions.reshape(-1, 3)
-    ref = truth.positions.reshape(-1, 3)
-    ok = np.isfinite(est).all(axis=1) & np.isfinite(ref).all(axis=1)
-    aligned = apply(kabsch(est[ok], ref[ok]), est[ok])
-    return 1000 * float(np.linalg.norm(aligned - ref[ok], axis=1).mean())
+    return rigid_mpjpe_mm(fused, recording.truth)
 
 
 def main() -> None:

@@ -275,8 +275,7 @@ def test_synchronised_cameras_can_keep_their_timestamps(tmp_path):
 
 def test_eight_cameras_calibrate_from_the_body_and_fuse_as_with_their_true_poses():
     from skelfuse.fusion.pipeline import fuse_recording
-    from skelfuse.geometry import apply, kabsch
-    from skelfuse.metrics import align_to_truth
+    from skelfuse.metrics import rigid_mpjpe_mm
     from skelfuse.recording import PoseSequence
 
     recording = simulate(chain_motion(_walks(), 30.0, seed=3), "ring:8", "kinect2", 3).recording
@@ -284,18 +283,11 @@ def test_eight_cameras_calibrate_from_the_body_and_fuse_as_with_their_true_poses
     rotation, translation, clock = _errors(cal, recording.calibration, recording.camera_names)
     assert rotation <= 0.8 and translation <= 5.0 and clock <= 1.0
     truth = recording.truth
-
-    def mpjpe_mm(fused):
-        """After a rigid alignment: the calibration's world is its own (floor, heading)."""
-        est = align_to_truth(fused, truth).positions.reshape(-1, 3)
-        ref = truth.positions.reshape(-1, 3)
-        ok = np.isfinite(est).all(axis=1) & np.isfinite(ref).all(axis=1)
-        aligned = apply(kabsch(est[ok], ref[ok]), est[ok])
-        return 1000 * float(np.linalg.norm(aligned - ref[ok], axis=1).mean())
-
     own = fuse_recording(recording, cal)
     # the calibration's clock is the reference camera's; put the output on the world's
+    # (and its world is its own, floor and heading: the comparison aligns it rigidly)
     reference = cal.extra["reference"]
     shift = recording.calibration.camera(reference).time_offset
     own = PoseSequence(own.timestamps + shift, own.positions, own.person_ids, own.skeleton)
-    assert mpjpe_mm(own) <= 1.15 * mpjpe_mm(fuse_recording(recording)) + 2.0
+    assert rigid_mpjpe_mm(own, truth) <= 1.15 * rigid_mpjpe_mm(fuse_recording(recording),
+                                                               truth) + 2.0

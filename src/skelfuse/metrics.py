@@ -43,6 +43,7 @@ __all__ = [
     "check_pose_sequence",
     "evaluate",
     "mpjpe_mm",
+    "rigid_mpjpe_mm",
 ]
 
 #: Distance thresholds of the two PCK figures, metres.
@@ -276,6 +277,22 @@ def mpjpe_mm(estimate: PoseSequence, truth: PoseSequence) -> float:
     aligned = align_to_truth(estimate, truth).positions
     distance = np.linalg.norm(aligned - truth.positions, axis=-1)
     return float(_mean(distance, np.isfinite(distance))) * 1000.0
+
+
+def rigid_mpjpe_mm(estimate: PoseSequence, truth: PoseSequence) -> float:
+    """MPJPE (mm) after the one rigid motion that best maps the whole ``estimate`` onto the
+    ``truth`` (least squares over every joint-frame both hold): for an estimate in a world
+    frame of its own, such as one fused with a calibration made from the skeletons (its
+    floor and heading are not the truth's). NaN when fewer than three joint-frames match."""
+    from .geometry import apply, kabsch
+
+    est = align_to_truth(estimate, truth).positions.reshape(-1, 3)
+    ref = truth.positions.reshape(-1, 3)
+    ok = np.isfinite(est).all(axis=1) & np.isfinite(ref).all(axis=1)
+    if ok.sum() < 3:
+        return float("nan")
+    aligned = apply(kabsch(est[ok], ref[ok]), est[ok])
+    return 1000.0 * float(np.linalg.norm(aligned - ref[ok], axis=1).mean())
 
 
 # --------------------------------------------------------------------------------------

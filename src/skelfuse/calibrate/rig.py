@@ -121,11 +121,16 @@ def _takes(recordings: Sequence[Recording]) -> tuple[list[str], list[list[Track]
     return names, takes
 
 
-def _drop_duplicates(takes: list[list[Track]], names: list[str]) -> list[str]:
+def _has_data(track: Track) -> bool:
+    return bool(np.isfinite(track.positions).any())
+
+
+def _drop_duplicates(takes: list[list[Track]], names: list[str]
+                     ) -> tuple[list[str], list[tuple[str, str]]]:
     """Leave out two cameras whose data in a take is the same, whole or shifted in time (a
     slip in a dataset: which file is the real one cannot be told, and a copy says nothing
-    about where a camera is); returns warnings."""
-    warnings = []
+    about where a camera is); returns warnings and the pairs of names found copied."""
+    warnings, copies = [], []
     for t, tracks in enumerate(takes):
         rows = [{frame.tobytes() for frame in track.positions
                  if np.isfinite(frame).any()} for track in tracks]
@@ -135,9 +140,10 @@ def _drop_duplicates(takes: list[list[Track]], names: list[str]) -> list[str]:
                         len(rows[i]), len(rows[j])):
                     for c in (i, j):
                         tracks[c].positions = np.full_like(tracks[c].positions, np.nan)
+                    copies.append((names[i], names[j]))
                     warnings.append(f"take {t + 1}: cameras {names[i]} and {names[j]} hold "
                                     "the same data; both are left out of this take")
-    return warnings
+    return warnings, copies
 
 
 def _pooled_fits(states: list[_Take], mirror: np.ndarray, rng) -> dict[tuple[int, int], PairFit]:
@@ -162,7 +168,7 @@ def _retime(take: _Take, poses: np.ndarray, ref: int, mirror: np.ndarray,
     explains and how well (short takes correlate too weakly to trust alone)."""
     base = take.tracks[ref]
     for c, track in enumerate(take.tracks):
-        if c == ref or not np.isfinite(track.positions).any():
+        if c == ref or not _has_data(track):
             continue
         steps = np.arange(-round(reach / track.period), round(reach / track.period) + 1)
         best, best_shift = 0.0, 0.0
@@ -245,16 +251,16 @@ def calibrate(
     if not recordings:
         raise InputError("no recording to calibrate")
     names, takes = _takes(recordings)
-    warnings = _drop_duplicates(takes, names)
+    warnings, copies = _drop_duplicates(takes, names)
     n = len(names)
     if n < 2:
         raise InputError("calibration needs at least two cameras")
-    left = [sum(np.isfinite(track.positions).any() for track in tracks) for tracks in takes]
-    if max(left) < 2:
+    if max(sum(map(_has_data, tracks)) for tracks in takes) < 2:
         # every take lost its views to copies: nothing is left to calibrate
-        raise InputError(warnings[0].split(": ", 1)[1].replace("; both are left out of this "
-                                                               "take", ": nothing to calibrate")
-                         if warnings else "no two cameras have data to calibrate from")
+        if copies:
+            a, b = copies[0]
+            raise InputError(f"cameras {a} and {b} hold the same data: nothing to calibrate")
+        raise InputError("no two cameras have data to calibrate from")
     reference = names[0] if reference is None else reference
     if reference not in names:
         raise InputError(f"reference camera {reference!r} is not an input "
@@ -379,7 +385,7 @@ def _refine_clocks(take: _Take, times: np.ndarray, refined, ticks: slice,
     A camera whose clock is off by e against the mean error of the k cameras measures a shift
     of about (k e_c - sum e) / (k - 1); so the corrections are (shift_c - shift_ref)(k - 1)/k.
     Frame-indexed takes (no timestamps) move by whole frames against the reference only."""
-    cams = [c for c, track in enumerate(take.tracks) if np.isfinite(track.positions).any()]
+    cams = [c for c, track in enumerate(take.tracks) if _has_data(track)]
     shifts = {c: _fine_offset(take.tracks[c], take.offsets[c], times, refined, c, ticks, mirror)
               for c in cams if c != ref or not take.tracks[c].nominal}
     if ref not in shifts or len(cams) < 2:

@@ -52,23 +52,24 @@ def _keep_best_scored(used, scores_k, body_of_p):
 
 
 @njit(cache=True)
-def _follow_offsets(offset_j, keep, zraw, consensus, restart, alpha, limit):
+def _follow_offsets(offset_j, teach, zraw, consensus, restart, alpha, limit):
     """Move each camera's offset ``offset_j`` ``(C, 3)`` for one joint the share ``alpha``
-    of the way towards its raw report ``zraw`` minus the raw ``consensus`` (cameras kept this
-    tick, when two or more were) and let the others fade; deviations are clipped to ``limit``
-    metres so a spike that passed the gate cannot bend a camera's offset."""
+    of the way towards its raw report ``zraw`` minus the raw ``consensus`` (the cameras whose
+    tracked report was kept this tick, ``teach``, when two or more were) and let the others
+    fade; deviations are clipped to ``limit`` metres so a spike that passed the gate cannot
+    bend a camera's offset."""
     n_cams = offset_j.shape[0]
     if alpha < 0.0 or restart:  # off, or the joint starts afresh
         offset_j[:, :] = 0.0
         return
     if alpha == 0.0:
         return
-    n_keep = 0
+    n_teach = 0
     for c in range(n_cams):
-        if keep[c]:
-            n_keep += 1
+        if teach[c]:
+            n_teach += 1
     for c in range(n_cams):
-        if keep[c] and n_keep >= 2:
+        if teach[c] and n_teach >= 2:
             d0 = zraw[c, 0] - consensus[0]
             d1 = zraw[c, 1] - consensus[1]
             d2 = zraw[c, 2] - consensus[2]
@@ -133,6 +134,7 @@ def fuse_ticks(
     keep = np.zeros(n_cams, np.bool_)
     used = np.zeros(n_cams, np.bool_)
     tracked_c = np.zeros(n_cams, np.bool_)
+    teach = np.zeros(n_cams, np.bool_)
     source = np.zeros(n_cams, np.int64)
     tracked_now = np.zeros((n_people, n_joints), np.bool_)
     pred_x = np.zeros((n_people, n_joints, 3))
@@ -424,7 +426,7 @@ def fuse_ticks(
                             keep[c] = False
                         elif d2 > soft:
                             # a surprising report is trusted less the more surprising it is
-                            # (a Huber-like weight), so a spike just inside the gate cannot
+                            # (a Cauchy-like weight), so a spike inside the gate cannot
                             # outweigh the others
                             inflate = d2 / soft
                             for a in range(3):
@@ -539,15 +541,14 @@ def fuse_ticks(
                         for a in range(6):
                             x[p, j, a] = x_old[a] + share * (x[p, j, a] - x_old[a])
                         ramp[p, j] -= 1
-                if any_tracked and (tracked_kept or restart):
-                    untracked[p, j] = 0
                 last_obs[p, j] = t
                 if any_tracked and (tracked_kept or restart):
+                    untracked[p, j] = 0
                     tracked_now[p, j] = True
                 for c in range(n_cams):
                     # only tracked reports teach an offset (an inferred guess errs anyhow)
-                    keep[c] = keep[c] and used[c] and tracked_c[c]
-                _follow_offsets(offset[p, :, j], keep, zraw, raw_z, restart, alpha,
+                    teach[c] = keep[c] and used[c] and tracked_c[c]
+                _follow_offsets(offset[p, :, j], teach, zraw, raw_z, restart, alpha,
                                 fpar[F_OFFSET_LIMIT])
             if store:  # the smoother works on the filter's own states, before constraints
                 xs_f[k, p] = x[p]
