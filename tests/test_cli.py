@@ -199,8 +199,10 @@ def test_fuse_errors_are_one_line(simulated, tmp_path):
     assert result.returncode == 2
     assert "camera 'cam2' is missing from the calibration" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
-    result = _run("fuse", *inputs, "-o", str(tmp_path / "x.csv"), "--filter", "particle")
-    assert result.returncode == 2 and "issue 6" in result.stderr
+    result = _run("fuse", *inputs, "-o", str(tmp_path / "x.csv"), "--filter", "particle",
+                  "--grid", "-0.01")
+    assert result.returncode == 2 and "particles.grid" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_config_defaults_print_as_loadable_toml(tmp_path, capsys):

@@ -70,15 +70,17 @@ def _fusion_config(args: argparse.Namespace):
     from .fusion.config import load_config
 
     config = load_config(args.config)
-    if args.filter == "particle":
-        from .errors import InputError
-
-        raise InputError("--filter particle is not built yet (issue 6); use kalman, none, "
-                         "holt or one-euro")
     from .errors import InputError
 
-    if args.particles is not None:
-        raise InputError("--particles needs --filter particle, which is not built yet (issue 6)")
+    particle_flags = {"count": args.particles, "resampler": args.resampler,
+                      "estimator": args.estimator, "grid": args.grid, "threads": args.threads,
+                      "seed": args.seed}
+    particle_flags = {k: v for k, v in particle_flags.items() if v is not None}
+    kind = args.filter or config.filter.kind
+    if particle_flags and kind != "particle":
+        flag = next(iter(particle_flags))
+        name = {"count": "particles"}.get(flag, flag)
+        raise InputError(f"--{name} is a particle filter setting; add --filter particle")
     if args.smooth and args.filter not in (None, "kalman"):
         raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
                          f"--filter {args.filter}")
@@ -90,6 +92,7 @@ def _fusion_config(args: argparse.Namespace):
         "constraints": {"enabled": False} if args.no_constraints else {},
         "outliers": {"enabled": False} if args.no_outliers else {},
         "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
+        "particles": particle_flags,
     }
     if args.process_noise is not None:
         changes["filter"]["process_noise"] = args.process_noise
@@ -116,6 +119,13 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
     from .fusion.files import fuse_files
 
     config = _fusion_config(args)
+    if config.filter.kind == "particle":
+        from .fusion.pipeline import warm_up
+
+        seconds, compiled = warm_up(config)
+        how = "compiled (cached for later runs)" if compiled else "loaded from the cache"
+        print(f"skelfuse fuse: particle filter kernels {how} in {seconds:.1f} s; "
+              f"{config.particles.count} particles per joint", file=sys.stderr)
     result = fuse_files(args.inputs, args.output, calibration=args.calibration, config=config,
                         progress=_progress_printer())
     if result.calibrated_here:
@@ -287,7 +297,20 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("--smooth", action="store_true",
                       help="offline Rauch-Tung-Striebel smoothing (best accuracy, not live)")
     fuse.add_argument("--max-people", type=int, metavar="N")
-    fuse.add_argument("--particles", type=int, metavar="N", help="particle filter (issue 6)")
+    fuse.add_argument("--particles", type=int, metavar="N",
+                      help="particle filter: particles per joint (default 5000)")
+    fuse.add_argument("--resampler", choices=["systematic", "stratified", "residual",
+                                              "multinomial"],
+                      help="particle filter: resampling scheme (default systematic)")
+    fuse.add_argument("--estimator", choices=["mean", "mode"],
+                      help="particle filter: weighted mean (default) or histogram mode")
+    fuse.add_argument("--grid", type=float, metavar="METRES",
+                      help="particle filter: round particle positions to this grid "
+                      "(the thesis's 0.01 or 0.001)")
+    fuse.add_argument("--threads", type=int, metavar="N",
+                      help="particle filter: threads (default: every core)")
+    fuse.add_argument("--seed", type=int, metavar="N",
+                      help="particle filter: random seed (default 0; runs repeat exactly)")
     fuse.set_defaults(run=_cmd_fuse)
 
     calibrate = commands.add_parser(

@@ -4,7 +4,8 @@ Simulates the shipped CMU motion clip on a three-camera Kinect v2 rig, fuses it 
 default settings and, for comparison, with everything a user would otherwise reach for: each
 camera alone, the best camera, the naive and the confidence-weighted average, winner-takes-all
 per joint, Holt smoothing (the Kinect SDK's filter) and One Euro on the weighted average, and
-each of the thesis's update rules with a constant-velocity Kalman filter. Prints one table,
+each of the thesis's update rules with a constant-velocity Kalman filter, and the particle
+filter. Prints one table,
 writes the fused CSV and a small report (error per joint, a hand's trajectory) into the output
 folder, and ends with ``demo: fused MPJPE X mm, best camera Y mm``.
 """
@@ -57,6 +58,9 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     for rule in THESIS_RULES:
         config = default.with_changes(rule={"rule": rule})
         estimates[f"thesis: {rule}, Kalman CV"] = fuse_recording(recording, config=config)
+    particle = default.with_changes(filter={"kind": "particle"})
+    estimates[f"particle filter ({particle.particles.count:,} per joint, CV)"] = fuse_recording(
+        recording, config=particle)
     rows = {name: evaluate(sequence, truth) for name, sequence in estimates.items()}
 
     fused_csv = os.path.join(output, "fused.csv")

@@ -29,6 +29,7 @@ __all__ = [
     "LabelConfig",
     "ObservationConfig",
     "OutlierConfig",
+    "ParticleConfig",
     "RuleConfig",
     "defaults_toml",
     "load_config",
@@ -37,7 +38,10 @@ __all__ = [
 #: Update rules: the thesis's five (§3.2.5, chapter 4) and information-weighted fusion.
 RULES = ("covariance", "sequential", "average", "weighted-average", "best-camera",
          "extended-best-camera")
-FILTERS = ("kalman", "none", "holt", "one-euro")
+FILTERS = ("kalman", "particle", "none", "holt", "one-euro")
+#: Particle resampling schemes and estimators.
+RESAMPLERS = ("systematic", "stratified", "residual", "multinomial")
+ESTIMATORS = ("mean", "mode")
 MOTION_MODELS = ("constant-velocity", "zero-velocity")
 
 
@@ -46,10 +50,12 @@ MOTION_MODELS = ("constant-velocity", "zero-velocity")
 class FilterConfig:
     """The state estimator run per joint."""
 
-    #: ``kalman``; ``none`` (the fused observations themselves, unfiltered, with labels and
-    #: bone constraints still applied); or the baselines
-    #: ``holt`` (the Kinect SDK's double-exponential smoothing, default preset) and
-    #: ``one-euro`` (Casiez et al. 2012), each run on the unfiltered fused observations.
+    #: ``kalman``; ``particle`` (a particle filter per joint, table ``[particles]``, with
+    #: the same observation model, rules, gating and constraints); ``none`` (the fused
+    #: observations themselves, unfiltered, with labels and bone constraints still
+    #: applied); or the baselines ``holt`` (the Kinect SDK's double-exponential smoothing,
+    #: default preset) and ``one-euro`` (Casiez et al. 2012), each run on the unfiltered
+    #: fused observations.
     kind: str = "kalman"
     #: ``constant-velocity`` (state: position and velocity) or ``zero-velocity`` (position
     #: only, a random walk: the thesis's particle-filter model, §2.4.1).
@@ -58,10 +64,15 @@ class FilterConfig:
     #: (less lag), smaller smooths more.
     process_noise: float = 1.0
     #: Process noise per joint group: spectral density of the random acceleration (constant
-    #: velocity, m²/s³) or of the random velocity (zero velocity, m²/s). Hands and feet move
-    #: fastest.
+    #: velocity, m²/s³) or, times ``zero_velocity_noise``, of the random velocity (zero
+    #: velocity, m²/s). Hands and feet move fastest.
     group_process_noise: MappingProxyType = field(default_factory=lambda: _groups(
         torso=2.0, head=4.0, arm=12.0, hand=30.0, leg=12.0, foot=30.0))
+    #: The zero-velocity model's densities are of velocity, not acceleration: the group
+    #: figures are multiplied by this for it (0.02: a torso 0.04 m²/s, a hand 0.6 m²/s,
+    #: steps of 4-14 cm per frame at 30 Hz; at 1, steps of 26-100 cm starve a particle
+    #: filter of particles near the measurements).
+    zero_velocity_noise: float = 0.02
     #: A joint seen by no camera is predicted for at most this long, seconds, then reported as
     #: not estimated.
     max_prediction: float = 0.5
@@ -79,11 +90,67 @@ class FilterConfig:
         _choice("filter.kind", self.kind, FILTERS)
         _choice("filter.motion", self.motion, MOTION_MODELS)
         _positive("filter.process_noise", self.process_noise)
+        _positive("filter.zero_velocity_noise", self.zero_velocity_noise)
         _positive("filter.max_prediction", self.max_prediction)
         _positive("filter.max_uncertainty", self.max_uncertainty)
         if self.fixed_lag not in (0, 1):
             raise InputError(f"filter.fixed_lag must be 0 or 1 frame, got {self.fixed_lag!r}")
         _group_values("filter.group_process_noise", self.group_process_noise)
+
+
+@dataclass(frozen=True)
+class ParticleConfig:
+    """The particle filter (``filter.kind = "particle"``, thesis §2.7, §3.2.6). Its motion
+    model (``filter.motion``) and process noise are the Kalman filter's."""
+
+    #: Particles per joint. Memory: 4 · (3 or 6) · count bytes per joint and person slot,
+    #: touched only for people present.
+    count: int = 5000
+    #: ``systematic`` (one uniform for all draws, the lowest variance), ``stratified``
+    #: (one per stratum), ``residual`` (whole copies first, the rest drawn) or
+    #: ``multinomial`` (independent draws, the textbook scheme).
+    resampler: str = "systematic"
+    #: Resample when the effective sample size falls below this share of the count
+    #: (1: every tick).
+    ess_threshold: float = 0.5
+    #: When a measurement leaves fewer effective particles than this share of the count
+    #: (it fell in the cloud's tail: a sudden stop the motion model did not foresee), the
+    #: cloud is redrawn from the Gaussian posterior of its prediction and the measurement
+    #: instead of collapsing onto those few; 0 never does.
+    rescue_ess: float = 0.01
+    #: ``mean`` (the weighted mean of the particles) or ``mode`` (the thesis's histogram
+    #: estimate: the cell holding the most particle weight).
+    estimator: str = "mean"
+    #: The thesis's grid, metres: particle positions are rounded to it every tick
+    #: (0.01 is its centimetre grid, 0.001 millimetre); 0 leaves them continuous.
+    grid: float = 0.0
+    #: Cell size of the ``mode`` estimator's histogram where there is no grid, metres.
+    histogram_bin: float = 0.01
+    #: Particle outlier suppression (thesis §3.2.5): a particle whose squared Mahalanobis
+    #: distance from the measurement exceeds this gets no weight; 0 turns it off.
+    outlier_gate: float = 0.0
+    #: Seed of the random generator: the same seed and input give the same output, whatever
+    #: the thread count.
+    seed: int = 0
+    #: Threads the joints are spread over (0: every core numba may use).
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.count, int) or self.count < 1:
+            raise InputError(f"particles.count must be a whole number of at least 1, got "
+                             f"{self.count!r}")
+        _choice("particles.resampler", self.resampler, RESAMPLERS)
+        _choice("particles.estimator", self.estimator, ESTIMATORS)
+        if not 0.0 <= self.ess_threshold <= 1.0:
+            raise InputError(f"particles.ess_threshold must be in 0..1, got "
+                             f"{self.ess_threshold}")
+        if not 0.0 <= self.rescue_ess <= 1.0:
+            raise InputError(f"particles.rescue_ess must be in 0..1, got {self.rescue_ess}")
+        _non_negative("particles.grid", self.grid)
+        _positive("particles.histogram_bin", self.histogram_bin)
+        _non_negative("particles.outlier_gate", self.outlier_gate)
+        if not isinstance(self.threads, int) or self.threads < 0:
+            raise InputError(f"particles.threads must be 0 or more, got {self.threads!r}")
 
 
 @dataclass(frozen=True)
@@ -284,6 +351,7 @@ class FusionConfig:
     """All fusion parameters, one table per stage."""
 
     filter: FilterConfig = field(default_factory=FilterConfig)
+    particles: ParticleConfig = field(default_factory=ParticleConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     rule: RuleConfig = field(default_factory=RuleConfig)
     outliers: OutlierConfig = field(default_factory=OutlierConfig)
@@ -331,6 +399,7 @@ def _group_values(name: str, values: Any) -> None:
 
 _TABLES = {
     "filter": FilterConfig,
+    "particles": ParticleConfig,
     "observation": ObservationConfig,
     "rule": RuleConfig,
     "outliers": OutlierConfig,

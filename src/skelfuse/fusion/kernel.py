@@ -23,7 +23,8 @@ from .bones import constrain_bones, learn_bone_lengths
 from .config import RULES
 from .facing import label_facing, mirrored_by_feet, swap_sides
 from .kalman import inverse3, mahalanobis2, predict, smooth_previous, update
-from .labels import relabel
+from .labels import best_per_side, relabel
+from .particles import advance_person, follow_moves, swap_clouds
 
 # indices into the float parameter vector
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
@@ -33,7 +34,8 @@ F_OFFSET_TIME, F_OFFSET_LIMIT, F_RELATIVE = 18, 19, 20
 N_FLOAT = 21
 # indices into the integer parameter vector
 I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER, I_RAMP = range(8)
-N_INT = 8
+I_PARTICLE = 8
+N_INT = 9
 
 #: Update rule name -> the code the kernel branches on (0 covariance ... 5 extended best).
 RULE_CODES = {name: code for code, name in enumerate(RULES)}
@@ -95,6 +97,8 @@ def fuse_ticks(
     below_median, offset,
     ramp, untracked,
     prev_x, prev_pc, prev_ok, prev_id,
+    parts, logw, pstates, pshift, puniform, ptally, ppar_f, ppar_i,
+    noises, counts, dead, wbuf, phist,
     out, out_ids, lagged, lagged_ids, store, xs_f, ps_f, xs_p, ps_p, dts,
 ):
     """Advance the fusion state over ``K`` ticks.
@@ -109,7 +113,13 @@ def fuse_ticks(
     relative to the cameras' consensus (an exponential average of its report minus the
     fused measurement of the raw reports, over ``F_OFFSET_TIME`` seconds); it is taken out of
     the camera's reports, so a camera that stops or starts reporting a joint (occlusion, an
-    inferred flicker, a gated spike) moves the estimate by its noise, not by its bias."""
+    inferred flicker, a gated spike) moves the estimate by its noise, not by its bias.
+
+    With ``ipar[I_PARTICLE]`` set, each joint's ``x``, ``pc`` are the Gaussian summary of a
+    particle cloud (``parts`` ... ``puniform``, see :mod:`~skelfuse.fusion.particles`): the
+    fused measurement goes to the cloud instead of a Kalman update, and every move the
+    kernel makes to an estimate (re-acquisition, bone constraints, a left/right swap) moves
+    the cloud with it."""
     n_ticks, n_cams, n_slots, n_joints = states.shape
     n_people = x.shape[0]
     n_pairs = flags.shape[2]
@@ -145,6 +155,13 @@ def fuse_ticks(
     dt_person = np.zeros(n_people)
     anchor = np.zeros((n_people, 2))
     anchored = np.zeros(n_people, np.bool_)
+    particle = ipar[I_PARTICLE] == 1
+    pmode = np.zeros(n_joints, np.int64)  # per joint: what its cloud does this tick
+    pz = np.zeros((n_joints, 3))
+    pinfo = np.zeros((n_joints, 3, 3))
+    pshare = np.ones(n_joints)  # re-acquisition: the share of the move taken this tick
+    pold = np.zeros((n_joints, 6))
+    before = np.zeros((n_joints, 6))
     for k in range(n_ticks):
         t = tick_times[k]
         # ---- predict, drop people nobody has seen for too long
@@ -304,27 +321,8 @@ def fuse_ticks(
             # best camera per side for the extended best-camera rule
             best_left, best_right = best_cam, best_cam
             if rule == 5:
-                most_left, most_right = -1, -1
-                for c in range(n_cams):
-                    b = body_of[p, c]
-                    if b < 0:
-                        continue
-                    n_left, n_right = 0, 0
-                    for j in range(n_joints):
-                        src = j
-                        if pair_index[j] >= 0 and flags[p, c, pair_index[j]]:
-                            src = mirror[j]
-                        if states[k, c, b, src] == 2:
-                            if sides[j] == 1:
-                                n_left += 1
-                            elif sides[j] == 2:
-                                n_right += 1
-                    if n_left > most_left:
-                        most_left = n_left
-                        best_left = c
-                    if n_right > most_right:
-                        most_right = n_right
-                        best_right = c
+                best_left, best_right = best_per_side(states[k], body_of[p], flags[p], sides,
+                                                      pair_index, mirror)
             # how far each camera's offsets move this tick (-1: offsets off)
             alpha = -1.0
             if fpar[F_OFFSET_TIME] > 0.0:
@@ -524,6 +522,12 @@ def fuse_ticks(
                         if not zero_velocity:
                             pc[p, j, 3 + a, 3 + a] = fpar[F_VEL_VAR]
                     init[p, j] = True
+                    pmode[j] = 3
+                elif particle:  # the clouds weigh with the fused likelihood, below
+                    pmode[j] = 2
+                    for a in range(3):
+                        pz[j, a] = z[a]
+                    inverse3(r, pinfo[j])
                 elif rule == 1:  # sequential: one update per camera
                     for c in range(n_cams):
                         if keep[c]:
@@ -538,8 +542,12 @@ def fuse_ticks(
                         ramp[p, j] = ipar[I_RAMP]
                     if ramp[p, j] > 0:
                         share = 1.0 / ramp[p, j]
-                        for a in range(6):
-                            x[p, j, a] = x_old[a] + share * (x[p, j, a] - x_old[a])
+                        if particle:  # once the clouds have moved
+                            pshare[j] = share
+                            pold[j] = x_old
+                        else:
+                            for a in range(6):
+                                x[p, j, a] = x_old[a] + share * (x[p, j, a] - x_old[a])
                         ramp[p, j] -= 1
                 last_obs[p, j] = t
                 if any_tracked and (tracked_kept or restart):
@@ -550,6 +558,11 @@ def fuse_ticks(
                     teach[c] = keep[c] and used[c] and tracked_c[c]
                 _follow_offsets(offset[p, :, j], teach, zraw, raw_z, restart, alpha,
                                 fpar[F_OFFSET_LIMIT])
+            if particle:
+                advance_person(parts[p], logw[p], pstates[p], pshift[p], puniform[p],
+                               ptally[p], pmode, pz, pinfo, x[p], pc[p], dt_person[p], q_joint,
+                               init[p], ppar_f, ppar_i, noises, counts, dead, wbuf, phist)
+                follow_moves(x[p], pshift[p], pshare, pold)
             if store:  # the smoother works on the filter's own states, before constraints
                 xs_f[k, p] = x[p]
                 ps_f[k, p] = pc[p]
@@ -559,8 +572,13 @@ def fuse_ticks(
                 learn_bone_lengths(hist[p], hist_count[p], median_bin[p], below_median[p],
                                    learned[p], measured[p], tracked_now[p], bones,
                                    int(seen[p, 3]), ipar[I_MIN_SAMPLES], ipar[I_UPDATE_EVERY])
+                if particle:
+                    before[:, :] = x[p]
                 constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
                                 fpar[F_STIFFNESS], ipar[I_SWEEPS])
+                if particle:  # the clouds follow the corrected estimates
+                    pshare[:] = 0.0
+                    follow_moves(before, pshift[p], pshare, x[p])
             # ---- an estimate whose labels face against its toes (or bent knees) for a while
             # is mirrored as a whole (it locked onto a camera that saw the back): swap it
             if fpar[F_AUTO_LABEL] > 0.5:
@@ -606,6 +624,9 @@ def fuse_ticks(
                     against_feet[p] = 0
                     swap_sides(x[p], pc[p], init[p], last_obs[p], offset[p], ramp[p],
                                untracked[p], mirror)
+                    if particle:
+                        swap_clouds(parts[p], logw[p], pstates[p], pshift[p], puniform[p],
+                                    mirror)
                     for c in range(n_cams):
                         for i in range(n_pairs):
                             flags[p, c, i] = not flags[p, c, i]

@@ -14,7 +14,7 @@ from numba import njit
 
 from .facing import mirrored_by_feet
 
-__all__ = ["relabel"]
+__all__ = ["best_per_side", "relabel"]
 
 
 @njit(cache=True)
@@ -106,3 +106,35 @@ def relabel(obs, states, scores, body_of, flags, pending, offset, x, init, best_
                             offset[c, jj] = 0.0
             else:
                 pending[c, 0] = 0
+
+
+@njit(cache=True)
+def best_per_side(states, body_of, flags, sides, pair_index, mirror):
+    """The thesis's extended best-camera rule: for one person, the camera tracking the most
+    left joints and the one tracking the most right joints, each camera's labels read as
+    fixed by ``flags`` ``(C, pairs)``. ``states`` ``(C, B, J)`` this tick's tracking states,
+    ``body_of`` ``(C,)`` the person's body in each camera (-1: none), ``sides`` ``(J,)``
+    0 centre, 1 left, 2 right. Returns (left camera, right camera), -1 where none."""
+    best_left, best_right = -1, -1
+    most_left, most_right = -1, -1
+    for c in range(states.shape[0]):
+        b = body_of[c]
+        if b < 0:
+            continue
+        n_left, n_right = 0, 0
+        for j in range(states.shape[2]):
+            src = j
+            if pair_index[j] >= 0 and flags[c, pair_index[j]]:
+                src = mirror[j]
+            if states[c, b, src] == 2:
+                if sides[j] == 1:
+                    n_left += 1
+                elif sides[j] == 2:
+                    n_right += 1
+        if n_left > most_left:
+            most_left = n_left
+            best_left = c
+        if n_right > most_right:
+            most_right = n_right
+            best_right = c
+    return best_left, best_right

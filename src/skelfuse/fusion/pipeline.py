@@ -11,13 +11,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..calibration import Calibration
 from ..errors import InputError
 from ..recording import PoseSequence, Recording
 from ..skeletons import SkeletonDefinition, get_skeleton
-from . import kernel
+from . import kernel, particles
 from .bones import BINS
 from .config import FusionConfig
 from .observe import (
@@ -29,7 +30,7 @@ from .observe import (
     observations,
 )
 
-__all__ = ["FusedFrame", "Fuser", "fuse_recording"]
+__all__ = ["FusedFrame", "Fuser", "fuse_recording", "warm_up"]
 
 
 @dataclass
@@ -126,6 +127,7 @@ class Fuser:
             "prev_pc": np.zeros((people, joints, 6, 6)),
             "prev_ok": np.zeros((people, joints), np.bool_),
             "prev_id": np.full(people, -1, np.int64),
+            **_particle_state(self.config, people, joints),
         }
         self._previous: FusedFrame | None = None
 
@@ -134,6 +136,13 @@ class Fuser:
         s = self._state
         return {int(s["person_ids"][p]): s["learned"][p].copy()
                 for p in np.flatnonzero(s["alive"])}
+
+    def rescued_share(self) -> float:
+        """Particle filter: the share of measured joint updates since the last reset whose
+        cloud was redrawn from the Gaussian posterior (``particles.rescue_ess``); NaN for
+        other filters or before any update."""
+        tally = self._state["ptally"].sum(axis=(0, 1))
+        return float(tally[1] / tally[0]) if tally[0] else float("nan")
 
     # ----- online -----------------------------------------------------------------------
     def step(self, time: float, frameset: Mapping[str, CameraFrame | None]) -> FusedFrame:
@@ -212,6 +221,9 @@ class Fuser:
             "xs_p": np.zeros((*shape, 6)), "ps_p": np.zeros((*shape, 6, 6)),
             "dts": np.zeros(shape[:2]),
         }
+        if self.config.filter.kind == "particle":
+            threads = self.config.particles.threads or numba.config.NUMBA_NUM_THREADS
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         chunk = ticks if progress is None else max(1, min(ticks, 3000))
         for start in range(0, ticks, chunk):
             stop = min(ticks, start + chunk)
@@ -222,7 +234,7 @@ class Fuser:
                 prepared.body_ids[part], prepared.scores[part], prepared.sigmas[part],
                 prepared.camera_positions,
                 *self._static["arrays"],
-                **self._state,
+                **self._state, **self._static["particles"],
                 out=out[part], out_ids=out_ids[part], lagged=lagged[part],
                 lagged_ids=lagged_ids[part], store=store, **sub,
             )
@@ -250,6 +262,8 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     filt = config.filter
     groups = skeleton.groups
     q_joint = np.array([filt.group_process_noise[g] for g in groups]) * filt.process_noise
+    if filt.motion == "zero-velocity":
+        q_joint *= filt.zero_velocity_noise
     gate_joint = np.array([config.outliers.group_gate[g] for g in groups]) * config.outliers.gate
     unfiltered = filt.kind in ("none", "holt", "one-euro")
     if unfiltered:
@@ -285,10 +299,57 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     ipar[kernel.I_SWEEPS] = config.constraints.sweeps
     ipar[kernel.I_FLIP_AFTER] = config.labels.flip_after
     ipar[kernel.I_RAMP] = config.outliers.reacquire_frames
+    ipar[kernel.I_PARTICLE] = int(filt.kind == "particle")
     arrays = (sides, pairs, pair_index, skeleton.mirror.astype(np.int64),
               skeleton.bones.astype(np.int64), pairs4, int(skeleton.root), q_joint, gate_joint,
               fpar, ipar)
-    return {"arrays": arrays}
+    return {"arrays": arrays, "particles": _particle_scratch(config)}
+
+
+def _particle_shape(config: FusionConfig) -> tuple[int, int]:
+    """(state size, particles per joint) of the particle filter: (1, 0) when it is off."""
+    if config.filter.kind != "particle":
+        return 1, 0
+    return (3 if config.filter.motion == "zero-velocity" else 6), config.particles.count
+
+
+def _particle_state(config: FusionConfig, people: int, joints: int) -> dict:
+    """The particle clouds of every person slot, seeded afresh (empty when the filter is
+    not the particle filter). ``np.zeros`` leaves the pages of slots never used untouched."""
+    dims, count = _particle_shape(config)
+    rng = np.random.default_rng(config.particles.seed)
+    return {
+        "parts": np.zeros((people, joints, dims, count), np.float32),
+        "logw": np.zeros((people, joints, count), np.float32),
+        "pstates": particles.seed_states(rng, (people, joints)),
+        "pshift": np.zeros((people, joints, 6)),
+        "puniform": np.ones((people, joints), np.bool_),
+        "ptally": np.zeros((people, joints, 2), np.int64),
+    }
+
+
+def _particle_scratch(config: FusionConfig) -> dict:
+    """Per-thread scratch and the parameters of the particle filter."""
+    dims, count = _particle_shape(config)
+    threads = numba.config.NUMBA_NUM_THREADS if count else 1
+    part = config.particles
+    ppar_f = np.zeros(particles.N_PFLOAT)
+    ppar_f[particles.P_ESS] = part.ess_threshold
+    ppar_f[particles.P_GRID] = part.grid
+    ppar_f[particles.P_BIN] = part.histogram_bin
+    ppar_f[particles.P_GATE] = part.outlier_gate
+    ppar_f[particles.P_RESCUE] = part.rescue_ess
+    ppar_i = np.zeros(particles.N_PINT, np.int64)
+    ppar_i[particles.P_RESAMPLER] = particles.RESAMPLERS.index(part.resampler)
+    ppar_i[particles.P_ESTIMATOR] = particles.ESTIMATORS.index(part.estimator)
+    return {
+        "ppar_f": ppar_f, "ppar_i": ppar_i,
+        "noises": np.zeros((threads, dims, count), np.float32),
+        "counts": np.zeros((threads, count), np.int32),
+        "dead": np.zeros((threads, count), np.int32),
+        "wbuf": np.zeros((threads, count), np.float32),
+        "phist": np.zeros((threads, particles.HIST_CELLS if count else 0), np.float32),
+    }
 
 
 def _to_pose_sequence(times: np.ndarray, out: np.ndarray, out_ids: np.ndarray,
@@ -371,3 +432,26 @@ def fuse_recording(
     fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
                   calibration, config)
     return fuser.run(recording, progress=progress)
+
+
+def warm_up(config: FusionConfig) -> tuple[float, bool]:
+    """Compile the kernels ``config`` runs, or load them from numba's on-disk cache, by
+    fusing one tick of a made-up body; returns (seconds taken, whether anything had to be
+    compiled). Later calls in the process cost nothing."""
+    import time
+
+    from ..calibration import CameraCalibration
+
+    misses = sum(kernel.fuse_ticks.stats.cache_misses.values())
+    begin = time.perf_counter()
+    small = config.with_changes(particles={"count": min(config.particles.count, 64)})
+    skeleton = get_skeleton("kinect2")
+    fuser = Fuser(["warm-up"], [skeleton], Calibration({"warm-up": CameraCalibration(np.eye(4))}),
+                  small)
+    body = np.zeros((1, skeleton.n_joints, 3))
+    body[0, :, 1] = np.linspace(0.0, 1.7, skeleton.n_joints)
+    body[0, :, 2] = 2.5
+    frame = CameraFrame(body, np.full((1, skeleton.n_joints), 2, np.uint8), np.zeros(1, np.int64))
+    fuser.step(0.0, {"warm-up": frame})
+    compiled = sum(kernel.fuse_ticks.stats.cache_misses.values()) > misses
+    return time.perf_counter() - begin, compiled
