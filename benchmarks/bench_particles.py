@@ -102,30 +102,39 @@ def accuracy(quick: bool) -> None:
           f"recordings (clips {names}; rigs front-3, thesis-90"
           f"{'' if quick else ', around-4'}), three seeds\n")
 
+    rescued: list[float] = []
+
     def mean_mpjpe(config_of) -> float:
-        values = []
+        """MPJPE over the recordings, each the mean over the seeds; the share of rescued
+        updates (particle filter) goes to ``rescued``."""
+        values, shares = [], []
         for recording, _ in cases:
-            values.append(np.mean([mpjpe_mm(Fuser(
-                recording.camera_names, [s.skeleton for s in recording.streams()],
-                recording.calibration, config_of(seed)).run(recording), recording.truth)
-                for seed in SEEDS]))
+            errors = []
+            for seed in SEEDS:
+                fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                              recording.calibration, config_of(seed))
+                errors.append(mpjpe_mm(fuser.run(recording), recording.truth))
+                shares.append(fuser.rescued_share())
+            values.append(np.mean(errors))
+        rescued.append(float(np.nanmean(shares)) if np.isfinite(shares).any() else np.nan)
         return float(np.mean(values))
 
     best = float(np.mean([b for _, b in cases]))
     kalman_cv = mean_mpjpe(lambda seed: FusionConfig())
     kalman_zv = mean_mpjpe(lambda seed: FusionConfig().with_changes(
         filter={"motion": "zero-velocity"}))
-    print("| particles per joint | constant velocity | ÷ Kalman CV | zero velocity | "
-          "÷ best camera (CV) |")
-    print("|---|---|---|---|---|")
+    print("| particles per joint | constant velocity | ÷ Kalman CV | ÷ best camera | "
+          "rescued updates | zero velocity | ÷ Kalman ZV |")
+    print("|---|---|---|---|---|---|---|")
     for count in ACCURACY_COUNTS[:5] if quick else ACCURACY_COUNTS:
         cv = mean_mpjpe(lambda seed, count=count: particle(count, seed))
+        share = rescued[-1]
         zv = mean_mpjpe(lambda seed, count=count: particle(count, seed, motion="zero-velocity"))
-        print(f"| {count:,} | {cv:.1f} | {cv / kalman_cv:.3f} | {zv:.1f} | {cv / best:.2f} |",
-              flush=True)
-    print(f"| Kalman filter | {kalman_cv:.1f} | 1 | {kalman_zv:.1f} | "
-          f"{kalman_cv / best:.2f} |")
-    print(f"| best single camera | {best:.1f} | | | 1 |")
+        print(f"| {count:,} | {cv:.1f} | {cv / kalman_cv:.3f} | {cv / best:.2f} | "
+              f"{100 * share:.2f} % | {zv:.1f} | {zv / kalman_zv:.3f} |", flush=True)
+    print(f"| Kalman filter | {kalman_cv:.1f} | 1 | {kalman_cv / best:.2f} | | "
+          f"{kalman_zv:.1f} | 1 |")
+    print(f"| best single camera | {best:.1f} | | 1 | | | |")
 
     print("\n### The grid: the histogram-mode estimate with particle positions on a grid, "
           "MPJPE (mm)\n")
