@@ -68,3 +68,12 @@ def make_stream(
         name=name, skeleton=sk, timestamps=np.arange(n_frames) / rate, positions=positions,
         states=states, body_ids=body_ids,
     )
+
+
+def best_camera_mpjpe(recording) -> float:
+    """MPJPE (mm) of the recording's best single camera against its ground truth."""
+    from skelfuse.baselines import baselines
+    from skelfuse.metrics import evaluate
+
+    rows = {k: evaluate(v, recording.truth) for k, v in baselines(recording).items()}
+    return next(r.mpjpe_mm for k, r in rows.items() if k.startswith("best camera"))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import shared
+from conftest import best_camera_mpjpe, shared
 from skelfuse.baselines import baselines
 from skelfuse.calibration import Calibration, CameraCalibration
 from skelfuse.errors import InputError
@@ -45,9 +45,6 @@ def _truth_at(recording: Recording, times: np.ndarray) -> np.ndarray:
     return out
 
 
-def _best_camera(recording: Recording) -> float:
-    rows = {k: evaluate(v, recording.truth) for k, v in baselines(recording).items()}
-    return next(r.mpjpe_mm for k, r in rows.items() if k.startswith("best camera"))
 
 
 def test_online_step_by_step_equals_offline_run(front3):
@@ -101,7 +98,7 @@ def test_two_cameras_and_the_thesis_finding_on_its_90_degree_layout(thesis90):
     """Thesis fig. 4.3: extended best camera beats the best single camera; the default
     beats both, and is at most 0.8 x the best camera with two cameras."""
     truth = thesis90.truth
-    best = _best_camera(thesis90)
+    best = best_camera_mpjpe(thesis90)
     extended = evaluate(fuse_recording(
         thesis90, config=FusionConfig().with_changes(rule={"rule": "extended-best-camera"})),
         truth)
@@ -230,10 +227,10 @@ def test_offline_smoothing_is_more_accurate_and_smoother(front3):
 @pytest.mark.parametrize("rule", ["covariance", "sequential", "average", "weighted-average",
                                   "best-camera", "extended-best-camera"])
 @pytest.mark.parametrize("motion", ["constant-velocity", "zero-velocity"])
-def test_every_rule_and_motion_model_beats_the_best_camera(front3, rule, motion):
+def test_every_rule_and_motion_model_beats_thebest_camera_mpjpe(front3, rule, motion):
     config = FusionConfig().with_changes(rule={"rule": rule}, filter={"motion": motion})
     fused = evaluate(fuse_recording(front3, config=config), front3.truth)
-    assert fused.mpjpe_mm < _best_camera(front3)
+    assert fused.mpjpe_mm < best_camera_mpjpe(front3)
 
 
 def test_a_camera_missing_from_the_calibration_is_named(front3):
@@ -247,7 +244,7 @@ def test_two_people_get_two_stable_ids():
     fused = fuse_recording(recording)
     assert fused.person_ids.size == 2
     result = evaluate(fused, recording.truth)
-    assert result.mpjpe_mm < _best_camera(recording)
+    assert result.mpjpe_mm < best_camera_mpjpe(recording)
 
 
 def test_config_round_trips_through_toml_and_refuses_unknown_keys(tmp_path):

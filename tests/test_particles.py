@@ -6,7 +6,7 @@ import numba
 import numpy as np
 import pytest
 
-from skelfuse.baselines import baselines
+from conftest import best_camera_mpjpe
 from skelfuse.cli import main
 from skelfuse.fusion import draws
 from skelfuse.fusion import particles as pf
@@ -14,7 +14,7 @@ from skelfuse.fusion.config import FusionConfig
 from skelfuse.fusion.kalman import predict
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
 from skelfuse.fusion.pipeline import Fuser, fuse_recording
-from skelfuse.metrics import evaluate, mpjpe_mm
+from skelfuse.metrics import mpjpe_mm
 from skelfuse.sim.simulate import simulate
 
 PARTICLE = {"filter": {"kind": "particle"}}
@@ -227,8 +227,7 @@ def test_with_10000_particles_it_is_near_the_kalman_filter_and_beats_the_best_ca
     truth = front3.truth
     kalman = mpjpe_mm(fuse_recording(front3), truth)
     particle = mpjpe_mm(fuse_recording(front3, config=_particle_config(count=10000)), truth)
-    rows = {k: evaluate(v, truth) for k, v in baselines(front3).items()}
-    best = next(r.mpjpe_mm for k, r in rows.items() if k.startswith("best camera"))
+    best = best_camera_mpjpe(front3)
     assert particle < 0.8 * best
     assert particle < 1.1 * kalman, (particle, kalman)
 
