@@ -268,7 +268,8 @@ def test_the_command_line_runs_the_particle_filter_and_refuses_stray_flags(tmp_p
                  str(out)]) == 0
     fused = tmp_path / "pf.csv"
     assert main(["fuse", str(out / "recording.skf"), "-o", str(fused), "--filter", "particle",
-                 "--particles", "800", "--resampler", "stratified", "--seed", "4"]) == 0
+                 "--particles", "800", "--resampler", "stratified", "--seed", "4",
+                 "--particle-gate", "25"]) == 0
     err = capsys.readouterr().err
     assert "particle filter kernels" in err and "800 particles per joint" in err
     assert fused.stat().st_size > 1000

@@ -74,12 +74,12 @@ def _fusion_config(args: argparse.Namespace):
 
     particle_flags = {"count": args.particles, "resampler": args.resampler,
                       "estimator": args.estimator, "grid": args.grid, "threads": args.threads,
-                      "seed": args.seed}
+                      "seed": args.seed, "outlier_gate": args.particle_gate}
     particle_flags = {k: v for k, v in particle_flags.items() if v is not None}
     kind = args.filter or config.filter.kind
     if particle_flags and kind != "particle":
         flag = next(iter(particle_flags))
-        name = {"count": "particles"}.get(flag, flag)
+        name = {"count": "particles", "outlier_gate": "particle-gate"}.get(flag, flag)
         raise InputError(f"--{name} is a particle filter setting; add --filter particle")
     if args.smooth and args.filter not in (None, "kalman"):
         raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
@@ -307,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("--grid", type=float, metavar="METRES",
                       help="particle filter: round particle positions to this grid "
                       "(the thesis's 0.01 or 0.001)")
+    fuse.add_argument("--particle-gate", type=float, metavar="D2",
+                      help="particle filter: particles further than this squared Mahalanobis "
+                      "distance from the measurement get no weight (thesis 3.2.5; default off)")
     fuse.add_argument("--threads", type=int, metavar="N",
                       help="particle filter: threads (default: every core)")
     fuse.add_argument("--seed", type=int, metavar="N",
