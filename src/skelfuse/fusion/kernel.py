@@ -161,7 +161,7 @@ def fuse_ticks(
     pinfo = np.zeros((n_joints, 3, 3))
     pshare = np.ones(n_joints)  # re-acquisition: the share of the move taken this tick
     pold = np.zeros((n_joints, 6))
-    before = np.zeros((n_joints, 6))
+    before = np.zeros((n_joints, 3))  # positions before the bone constraints
     for k in range(n_ticks):
         t = tick_times[k]
         # ---- predict, drop people nobody has seen for too long
@@ -573,12 +573,13 @@ def fuse_ticks(
                                    learned[p], measured[p], tracked_now[p], bones,
                                    int(seen[p, 3]), ipar[I_MIN_SAMPLES], ipar[I_UPDATE_EVERY])
                 if particle:
-                    before[:, :] = x[p]
+                    before[:, :] = x[p, :, :3]
                 constrain_bones(x[p], pc[p], init[p], learned[p], bones, fpar[F_TOL],
                                 fpar[F_STIFFNESS], ipar[I_SWEEPS])
                 if particle:  # the clouds follow the corrected estimates
-                    pshare[:] = 0.0
-                    follow_moves(before, pshift[p], pshare, x[p])
+                    for j in range(n_joints):
+                        for a in range(3):
+                            pshift[p, j, a] += x[p, j, a] - before[j, a]
             # ---- an estimate whose labels face against its toes (or bent knees) for a while
             # is mirrored as a whole (it locked onto a camera that saw the back): swap it
             if fpar[F_AUTO_LABEL] > 0.5:

@@ -155,9 +155,9 @@ def _move_cv(pp, lw, w, noise, shift, dt, q, ref, info, gate, grid):
     """Constant velocity: move every particle of ``pp`` ``(6, N)`` (position, velocity) by
     the pending ``shift`` ``(6,)`` and the motion model over ``dt`` (white-noise
     acceleration of density ``q``; position and velocity noise, correlated, made from the
-    normal deviates ``noise`` ``(6, N)``), then
-    weigh it against the measurement ``ref`` of information ``info`` (zero: no
-    measurement). Writes log weights to ``lw`` and linear ones, ``exp(lw)``, to ``w``."""
+    normal deviates ``noise`` ``(6, N)``), then weigh it against the measurement ``ref`` of
+    information ``info`` (zero: no measurement). Writes log weights to ``lw`` and linear
+    ones, ``exp(lw)``, to ``w``."""
     n = pp.shape[1]
     l11 = np.float32(np.sqrt(q * dt**3 / 3.0))
     l21 = np.float32(np.sqrt(3.0 * q * dt) / 2.0)
@@ -200,7 +200,11 @@ def _move_cv(pp, lw, w, noise, shift, dt, q, ref, info, gate, grid):
 @njit(cache=True, fastmath=True)
 def _move_zv(pp, lw, w, noise, shift, dt, q, ref, info, gate, grid):
     """Zero velocity (the thesis's model): :func:`_move_cv` for ``pp`` ``(3, N)``, a random
-    walk of density ``q``."""
+    walk of density ``q``.
+
+    The set-up and the loop's tail repeat :func:`_move_cv` on purpose: moved into a shared
+    helper (a tuple of float32 terms, an inlined tail), LLVM no longer vectorised either
+    loop and both ran 7 times slower (measured 2026-12-16)."""
     n = pp.shape[1]
     l11 = np.float32(np.sqrt(q * dt))
     s0, s1, s2 = np.float32(shift[0]), np.float32(shift[1]), np.float32(shift[2])
@@ -292,42 +296,19 @@ def _sums(pp, w, ref, sums):
 
 
 @njit(cache=True)
-def _reweigh(pp, lw, w, ref, sums):
-    """The sums of :func:`_sums` again, without moving anything, with the log weights
-    shifted by their maximum first: for a cloud whose every weight underflowed (a
-    measurement far from all of it); a cloud whose every particle was suppressed is weighed
-    alike."""
-    n = pp.shape[1]
-    cv = pp.shape[0] == 6
+def _reweigh(lw, w):
+    """Shift a cloud's log weights ``lw`` so the largest is 0 and recompute the linear ones
+    ``w``: for a cloud whose every weight underflowed (a measurement far from all of it). A
+    cloud whose every particle was suppressed is weighed alike."""
     top = -np.inf
-    for i in range(n):
+    for i in range(lw.shape[0]):
         top = max(top, lw[i])
     if top < -1e29:
         lw[:] = 0.0
         top = 0.0
-    sums[:] = 0.0
-    d = np.zeros(6)
-    for i in range(n):
+    for i in range(lw.shape[0]):
         lw[i] -= top
-        wi = np.exp(np.float64(lw[i]))
-        w[i] = wi
-        sums[0] += wi
-        sums[1] += wi * wi
-        for a in range(3):
-            d[a] = pp[a, i] - ref[a]
-            if cv:
-                d[3 + a] = pp[3 + a, i]
-        for a in range(6):
-            sums[2 + a] += wi * d[a]
-        sums[8] += wi * d[0] * d[0]
-        sums[9] += wi * d[0] * d[1]
-        sums[10] += wi * d[0] * d[2]
-        sums[11] += wi * d[1] * d[1]
-        sums[12] += wi * d[1] * d[2]
-        sums[13] += wi * d[2] * d[2]
-        for a in range(3):
-            sums[14 + a] += wi * d[a] * d[3 + a]
-            sums[17 + a] += wi * d[3 + a] * d[3 + a]
+        w[i] = _exp_neg(lw[i])
 
 
 @njit(cache=True)
@@ -446,7 +427,6 @@ def advance_person(parts, logw, states, shift, uniform, tally, mode, z, info, x,
             shift[j, :] = 0.0
             continue
         measured = todo == 2
-        prior_x, prior_pc = x[j].copy(), pc[j].copy()
         ref = np.empty(3)
         nothing = np.zeros((3, 3))
         for a in range(3):
@@ -464,7 +444,8 @@ def advance_person(parts, logw, states, shift, uniform, tally, mode, z, info, x,
         sums = np.empty(N_SUMS)
         _sums(pp, w, ref, sums)
         if not sums[0] > 1e-30:
-            _reweigh(pp, lw, w, ref, sums)
+            _reweigh(lw, w)
+            _sums(pp, w, ref, sums)
         total = sums[0]
         ess = total * total / sums[1]
         if measured:
@@ -473,13 +454,12 @@ def advance_person(parts, logw, states, shift, uniform, tally, mode, z, info, x,
             # the measurement fell in the cloud's tail (a sudden stop or turn the motion
             # model did not foresee): the few particles near it would leave a cloud with
             # no spread, and the next measurements would look like outliers. Redraw it from
-            # the Gaussian posterior of its own prediction and the measurement instead.
+            # the Gaussian posterior of its own prediction and the measurement instead
+            # (x[j], pc[j] still hold the prediction: a Kalman update turns them into it)
             r, work3, inv3, gain = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), \
                 np.empty((6, 3))
             if inverse3(info[j], r):
-                update(prior_x, prior_pc, z[j], r, work3, inv3, gain)
-                x[j] = prior_x
-                pc[j] = prior_pc
+                update(x[j], pc[j], z[j], r, work3, inv3, gain)
                 _draw(pp, lw, x[j], pc[j], state)
                 uniform[j] = True
                 tally[j, 1] += 1
@@ -499,10 +479,10 @@ def advance_person(parts, logw, states, shift, uniform, tally, mode, z, info, x,
 
 @njit(cache=True)
 def follow_moves(x, shift, share, old):
-    """Move each joint's estimate ``x[j]`` ``(J, 6)`` to ``old[j] + share[j]·(x[j] - old[j])``
-    where ``share[j] < 1`` (re-acquisition takes a share of the move per tick; share 0 puts
-    the estimate at ``old``: a bone correction), and its cloud by the same amount (a pending
-    ``shift``, applied with the next tick's motion); every share returns to 1."""
+    """Re-acquisition: move each joint's estimate ``x[j]`` ``(J, 6)`` to
+    ``old[j] + share[j]·(x[j] - old[j])`` where ``share[j] < 1`` (the share of the move taken
+    this tick), and its cloud by the same amount (a pending ``shift``, applied with the next
+    tick's motion); every share returns to 1."""
     for j in range(x.shape[0]):
         if share[j] < 1.0:
             for a in range(6):
@@ -517,28 +497,19 @@ def swap_clouds(parts, logw, states, shift, uniform, mirror):
     """Mirror one person's clouds as a whole (with :func:`~skelfuse.fusion.facing.swap_sides`):
     every left joint's particles, weights, generator and pending shift trade places with its
     right counterpart's."""
-    n = parts.shape[2]
     for j in range(parts.shape[0]):
         jm = mirror[j]
         if jm <= j:
             continue
-        for a in range(parts.shape[1]):
-            for i in range(n):
-                tmp = parts[j, a, i]
-                parts[j, a, i] = parts[jm, a, i]
-                parts[jm, a, i] = tmp
-        for i in range(n):
-            tmp = logw[j, i]
-            logw[j, i] = logw[jm, i]
-            logw[jm, i] = tmp
-        for a in range(6):
-            tmp = shift[j, a]
-            shift[j, a] = shift[jm, a]
-            shift[jm, a] = tmp
-        flag = uniform[j]
-        uniform[j] = uniform[jm]
-        uniform[jm] = flag
-        for a in range(2):
-            state = states[j, a]
-            states[j, a] = states[jm, a]
-            states[jm, a] = state
+        _swap_rows(parts, j, jm)
+        _swap_rows(logw, j, jm)
+        _swap_rows(states, j, jm)
+        _swap_rows(shift, j, jm)
+        uniform[j], uniform[jm] = uniform[jm], uniform[j]
+
+
+@njit(cache=True)
+def _swap_rows(array, j, k):
+    kept = array[j].copy()
+    array[j] = array[k]
+    array[k] = kept
