@@ -66,24 +66,26 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: ``skelfuse fuse`` flags of the particle filter -> their keys in the ``[particles]`` table.
+PARTICLE_FLAGS = {"particles": "count", "resampler": "resampler", "estimator": "estimator",
+                  "grid": "grid", "particle_gate": "outlier_gate", "threads": "threads",
+                  "seed": "seed"}
+
+
 def _fusion_config(args: argparse.Namespace):
     from .fusion.config import load_config
 
     config = load_config(args.config)
     from .errors import InputError
 
-    particle_flags = {"count": args.particles, "resampler": args.resampler,
-                      "estimator": args.estimator, "grid": args.grid, "threads": args.threads,
-                      "seed": args.seed, "outlier_gate": args.particle_gate}
-    particle_flags = {k: v for k, v in particle_flags.items() if v is not None}
+    given = [dest for dest in PARTICLE_FLAGS if getattr(args, dest) is not None]
     kind = args.filter or config.filter.kind
-    if particle_flags and kind != "particle":
-        flag = next(iter(particle_flags))
-        name = {"count": "particles", "outlier_gate": "particle-gate"}.get(flag, flag)
-        raise InputError(f"--{name} is a particle filter setting; add --filter particle")
-    if args.smooth and args.filter not in (None, "kalman"):
+    if given and kind != "particle":
+        raise InputError(f"--{given[0].replace('_', '-')} is a particle filter setting; add "
+                         "--filter particle")
+    if args.smooth and kind != "kalman":
         raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
-                         f"--filter {args.filter}")
+                         f"--filter {kind}")
     motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion, args.motion)
     changes = {
         "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
@@ -92,7 +94,7 @@ def _fusion_config(args: argparse.Namespace):
         "constraints": {"enabled": False} if args.no_constraints else {},
         "outliers": {"enabled": False} if args.no_outliers else {},
         "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
-        "particles": particle_flags,
+        "particles": {PARTICLE_FLAGS[dest]: getattr(args, dest) for dest in given},
     }
     if args.process_noise is not None:
         changes["filter"]["process_noise"] = args.process_noise
