@@ -39,7 +39,7 @@ __all__ = [
 RULES = ("covariance", "sequential", "average", "weighted-average", "best-camera",
          "extended-best-camera")
 FILTERS = ("kalman", "particle", "none", "holt", "one-euro")
-#: Particle resampling schemes and estimators.
+#: Particle resampling schemes and estimators (the kernels take their index as a code).
 RESAMPLERS = ("systematic", "stratified", "residual", "multinomial")
 ESTIMATORS = ("mean", "mode")
 MOTION_MODELS = ("constant-velocity", "zero-velocity")

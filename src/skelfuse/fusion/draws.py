@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .config import RESAMPLERS  # their order is the kernels' code: 0 systematic ...
+
 __all__ = ["RESAMPLERS", "fill_normals", "normal", "resample", "seed_states", "uniform"]
 
-#: Resampling schemes, in the order of their codes.
-RESAMPLERS = ("systematic", "stratified", "residual", "multinomial")
 
 # splitmix64's constants
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)

@@ -40,14 +40,13 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
+from .config import ESTIMATORS  # their order is the kernels' code: 0 mean, 1 mode
 from .draws import RESAMPLERS, fill_normals, normal, resample, seed_states
 from .kalman import inverse3, update
 
 __all__ = ["ESTIMATORS", "RESAMPLERS", "advance_person", "follow_moves", "seed_states",
            "swap_clouds"]
 
-#: Estimators: the weighted mean, or the thesis's histogram mode.
-ESTIMATORS = ("mean", "mode")
 
 # 2^f on [0, 1): a degree-5 polynomial fitted for relative error (1.6e-7)
 _E0, _E1, _E2 = np.float32(0.99999993), np.float32(0.69315296), np.float32(0.24015454)
