@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA, shared
+from conftest import SHARED_DATA, make_stream, shared
 from skelfuse.calibrate import calibrate, kabsch_calibration
 from skelfuse.errors import InputError
 from skelfuse.geometry import invert, rotation_angle_deg
@@ -233,14 +233,27 @@ def test_the_two_azure_sets_calibrate_alike():
         assert pair <= plain + 0.5
 
 
-def test_cli_takes_group_files_by_camera(tmp_path):
-    from skelfuse.cli import _takes
+def test_inputs_group_into_takes_by_camera_name(tmp_path):
+    from skelfuse.calibrate.session import read_takes
+    from skelfuse.io.csv import write_camera_csv
 
-    files = [str(tmp_path / f"a01_s01_e0{t}_v0{v}.json") for t in (0, 1) for v in (1, 2)]
-    assert _takes(files, True) == [[f"v01={files[0]}", f"v02={files[1]}"],
-                                   [f"v01={files[2]}", f"v02={files[3]}"]]
-    named = ["a=x.csv", "b=y.csv", "a=z.csv", "b=w.csv"]
-    assert _takes(named, False) == [["a=x.csv", "b=y.csv"], ["a=z.csv", "b=w.csv"]]
+    files = [tmp_path / f"a01_s01_e0{t}_v0{v}.csv" for t in (0, 1) for v in (1, 2)]
+    for k, path in enumerate(files):
+        write_camera_csv([make_stream(path.stem, seed=k)], path)
+    takes = read_takes([str(f) for f in files], by_stem=True)
+    assert [t.camera_names for t in takes] == [["v01", "v02"], ["v01", "v02"]]
+    assert [t.cameras["v02"].metadata["path"] for t in takes] == [str(files[1]), str(files[3])]
+    named = [f"a={files[0]}", f"b={files[1]}", f"a={files[2]}", f"b={files[3]}"]
+    takes = read_takes(named)
+    assert [t.camera_names for t in takes] == [["a", "b"], ["a", "b"]]
+    assert takes[1].cameras["a"].metadata["path"] == str(files[2])
+    # a file of several cameras is one take of them; naming them again starts the next
+    both = tmp_path / "both.csv"
+    write_camera_csv([make_stream("a"), make_stream("b", seed=1)], both)
+    again = tmp_path / "again.csv"
+    write_camera_csv([make_stream("a", seed=2), make_stream("b", seed=3)], again)
+    assert [t.camera_names for t in read_takes([str(both), str(again)])] == [["a", "b"],
+                                                                            ["a", "b"]]
 
 
 def test_cli_calibrate_errors_are_one_line(tmp_path):

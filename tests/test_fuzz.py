@@ -46,6 +46,10 @@ from skelfuse.io.ntu import read_ntu
 from skelfuse.recording import CameraStream, Recording, assign_slots
 from skelfuse.skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2
 
+#: ``read_file`` with no range limit: these tests are of the readers, which read any finite
+#: value exactly; the range a command holds joints to is tested in test_safety.py.
+read_unlimited = functools.partial(read_file, max_range=np.inf)
+
 
 def fuzz(examples: int):
     return settings(
@@ -255,7 +259,7 @@ def test_valid_ntu_files_read_with_their_frames_bodies_and_values(tmp_path, doc)
             np.testing.assert_array_equal(stream.positions[t, slot], body.positions)
             np.testing.assert_array_equal(stream.orientations[t, slot], body.orientations)
             np.testing.assert_array_equal(stream.states[t, slot], body.states)
-    assert read_ok(read_file, path).streams()[0].equals(stream)
+    assert read_ok(read_unlimited, path).streams()[0].equals(stream)
 
 
 
@@ -391,7 +395,7 @@ def test_valid_csv_files_read_with_their_cameras_frames_and_values(tmp_path, doc
                     positions[j], states[j] = xyz, state
                 np.testing.assert_array_equal(stream.positions[t, slot], positions)
                 np.testing.assert_array_equal(stream.states[t, slot], states)
-    assert read_ok(read_file, path).equals(Recording.from_streams(streams))
+    assert read_ok(read_unlimited, path).equals(Recording.from_streams(streams))
 
 
 
@@ -491,7 +495,7 @@ def test_valid_azure_csv_files_read_with_their_frames_and_values(tmp_path, doc):
         else:
             states = np.full(len(_AZ), 2)
         np.testing.assert_array_equal(stream.states[t, slot], states)
-    assert read_ok(read_file, path).streams()[0].equals(stream)
+    assert read_ok(read_unlimited, path).streams()[0].equals(stream)
 
 
 
@@ -630,9 +634,9 @@ def test_damaged_nwucla_json_reads_or_raises_input_error(tmp_path, data):
 def test_the_undamaged_json_documents_read(tmp_path):
     (tmp_path / "a.json").write_text(json.dumps(_azure_document()))
     (tmp_path / "n.json").write_text(json.dumps(_nwucla_document()))
-    assert read_ok(read_file, tmp_path / "a.json").streams()[0].n_bodies == 2
-    assert read_ok(read_file, tmp_path / "n.json").streams()[0].bodies_per_frame().tolist() == [
-        1, 0, 1]
+    assert read_ok(read_unlimited, tmp_path / "a.json").streams()[0].n_bodies == 2
+    assert read_ok(read_unlimited, tmp_path / "n.json").streams()[0].bodies_per_frame(
+    ).tolist() == [1, 0, 1]
 
 
 # --------------------------------------------------------------------------------------
@@ -753,7 +757,7 @@ def test_writing_csv_then_reading_gives_the_same_streams(tmp_path, streams):
     assert len(back) == len(streams)
     for original, read in zip(streams, back, strict=True):
         assert read.equals(original, orientations=False)
-    assert read_ok(read_file, path).equals(Recording.from_streams(streams), orientations=False)
+    assert read_ok(read_unlimited, path).equals(Recording.from_streams(streams), orientations=False)
 
 
 @fuzz(200)
@@ -771,7 +775,7 @@ def test_writing_native_then_reading_is_exact_for_any_stream(tmp_path, streams, 
     for original, read in zip(recording.streams(), back.streams(), strict=True):
         assert (read.source_format, read.timestamps_nominal, read.metadata) == (
             original.source_format, original.timestamps_nominal, original.metadata)
-    assert read_ok(read_file, path).equals(recording)
+    assert read_ok(read_unlimited, path).equals(recording)
 
 
 # --------------------------------------------------------------------------------------

@@ -50,8 +50,10 @@ def test_round_trip_is_exact_with_calibration_and_truth(tmp_path, compress):
 
 def test_any_extension_reads_by_content(tmp_path):
     path = tmp_path / "rec.data"
-    write(_recording(), path)
+    write_native(_recording(), path)
     assert read_file(path).camera_names == ["a", "b"]
+    with pytest.raises(InputError, match=r"rec2.data: cannot write \.data: name the output"):
+        write(_recording(), tmp_path / "rec2.data")  # writing, the extension picks the format
 
 
 def test_truncated_files_are_refused_at_every_length(tmp_path):

@@ -73,9 +73,11 @@ def test_northwestern_ucla_views_are_reported_as_cut_separately():
         assert any("need a time offset" in p["reason"] for p in report)
 
 
-def test_ntu_cameras_of_one_setup_are_taken_as_synchronised_when_counts_match():
+def test_ntu_cameras_of_one_setup_are_taken_as_synchronised_when_counts_match(tmp_path):
     one = shared("ntu", "S001C001P001R001A001.skeleton")
-    recording = read_recording([f"a={one}", f"b={one}"])
+    other = tmp_path / "copy.skeleton"  # the same file twice is refused; a copy is a camera
+    other.write_bytes(one.read_bytes())
+    recording = read_recording([f"a={one}", f"b={other}"])
     (pair,) = sync_report(recording)
     assert pair["synchronised"] and "frame k" in pair["reason"]
 

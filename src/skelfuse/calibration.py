@@ -162,14 +162,18 @@ def read_calibration(path: str | PathLike[str]) -> Calibration:
     """Read a calibration JSON file (INTERFACES.md schema)."""
     path = fspath(path)
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding="utf-8-sig") as f:  # a byte-order mark is dropped
             data = json.load(f)
+    except IsADirectoryError:
+        raise InputError("is a folder, not a calibration file", path) from None
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", path) from None
     except json.JSONDecodeError as error:
         raise InputError(f"not valid JSON: {error.msg}", path, line=error.lineno) from None
+    except (RecursionError, ValueError) as error:  # nested too deeply, an endless integer
+        raise InputError(f"not usable JSON: {type(error).__name__}", path) from None
     return Calibration.from_json(data, path)
 
 

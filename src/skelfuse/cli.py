@@ -2,13 +2,16 @@
 
 Heavy modules are imported inside the subcommand that needs them, so ``skelfuse --help``
 answers at once. Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 anything
-else.
+else. Every value is checked before any work starts; an output is never one of the inputs.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import math
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -17,9 +20,90 @@ from . import __version__
 EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_BAD_INPUT = 2
+EXIT_TERMINATED = 143
 
 INPUT_HELP = "input files; NAME=PATH names the camera (default: the file's stem)"
+#: The most people ``simulate`` places in a scene (what Kinect v2 and Azure Kinect track).
+MAX_SIMULATED_PEOPLE = 6
 
+
+class _Terminated(BaseException):
+    """SIGTERM (or SIGHUP) arrived: unwinds like Ctrl-C, so temporary files are removed."""
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated(signum)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line on stderr (exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+# ----- value checks (argparse types): one message naming the flag's range ------------------
+
+def _whole(low: int, high: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be from {low:,} to {high:,}, got {value:,}")
+        return value
+    parse.__name__ = "whole number"
+    return parse
+
+
+def _integer(text: str) -> int:
+    """A whole number; its range is the configuration's to check (one message for the flag
+    and the TOML key alike)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+_SEED = _whole(0, 2**63 - 1)
+
+
+def _report_stream(output: str | None):
+    """Where a command's report goes: stdout, unless its output is streamed there."""
+    from .io.atomic import is_stream
+
+    return sys.stderr if output is not None and is_stream(output) else sys.stdout
+
+
+def _check_output(output: str, inputs: Sequence[str | None], extension: str, what: str) -> None:
+    """``output`` is not an input and, unless it is a stream, ends in ``extension``."""
+    import os
+
+    from .errors import InputError
+    from .io.atomic import is_stream, refuse_inputs
+
+    refuse_inputs(output, inputs)
+    if not is_stream(output) and os.path.splitext(output)[1].lower() != extension:
+        raise InputError(f"{what}: name the output {extension} (or use - for standard output)",
+                         output)
+
+
+def _read_options(args: argparse.Namespace) -> dict:
+    return {"max_range": args.max_range, "out_of_range": args.out_of_range}
+
+
+# ----- commands -------------------------------------------------------------------------------
 
 def _cmd_info(args: argparse.Namespace) -> int:
     import json
@@ -27,7 +111,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     from .io import read_recording
     from .summary import describe_recording, format_report
 
-    report = describe_recording(read_recording(args.files))
+    report = describe_recording(read_recording(args.files, **_read_options(args)))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -36,16 +120,20 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
-    from .io import read_recording, write
-    from .io.native import write_native
+    from .errors import InputError
+    from .io import output_format, read_recording, write
+    from .io.atomic import refuse_inputs
 
-    recording = read_recording(args.inputs)
-    if args.compress:
-        write_native(recording, args.output, compress=True)
-    else:
-        write(recording, args.output)
+    refuse_inputs(args.output, args.inputs)
+    fmt = output_format(args.output, args.to)
+    if args.compress and fmt != "skf":
+        raise InputError(f"--compress deflates a .skf recording; the output is {fmt}",
+                         args.output)
+    recording = read_recording(args.inputs, **_read_options(args))
+    write(recording, args.output, fmt, compress=args.compress)
     frames = sum(s.n_frames for s in recording.streams())
-    print(f"wrote {args.output}: {len(recording.cameras)} camera(s), {frames} frames")
+    print(f"wrote {args.output}: {len(recording.cameras)} camera(s), {frames} frames",
+          file=_report_stream(args.output))
     return EXIT_OK
 
 
@@ -53,16 +141,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .sim.simulate import simulate_to_folder
 
     written = simulate_to_folder(args.motion, args.rig, args.output, args.sensor, args.seed,
-                                 export=args.export, people=args.people)
+                                 export=args.export, people=args.people,
+                                 overwrite=args.overwrite)
     print(f"simulated {args.rig} with {args.sensor} cameras (seed {args.seed}): "
           f"wrote {len(written)} files into {args.output}")
     return EXIT_OK
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from .io.atomic import refuse_inputs
     from .report import evaluate_files
 
-    print(evaluate_files(args.estimate, args.truth, json_out=args.json))
+    refuse_inputs(args.json, [args.estimate, args.truth])
+    print(evaluate_files(args.estimate, args.truth, json_out=args.json,
+                         **_read_options(args)), file=_report_stream(args.json))
     return EXIT_OK
 
 
@@ -70,14 +162,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 PARTICLE_FLAGS = {"particles": "count", "resampler": "resampler", "estimator": "estimator",
                   "grid": "grid", "particle_gate": "outlier_gate", "threads": "threads",
                   "seed": "seed"}
+#: Flags of the filters that estimate (Kalman, particle): the unfiltered kinds ignore them.
+FILTER_FLAGS = ("motion", "process_noise", "no_outliers")
+#: Configuration keys the flags set, to name the flag when a value is refused.
+FLAG_KEYS = {"filter.process_noise": "--process-noise", "association.max_people": "--max-people",
+             **{f"particles.{key}": f"--{dest.replace('_', '-')}"
+                for dest, key in PARTICLE_FLAGS.items()}}
 
 
 def _fusion_config(args: argparse.Namespace):
+    from .errors import InputError
     from .fusion.config import load_config
 
     config = load_config(args.config)
-    from .errors import InputError
-
     given = [dest for dest in PARTICLE_FLAGS if getattr(args, dest) is not None]
     kind = args.filter or config.filter.kind
     if given and kind != "particle":
@@ -86,33 +183,57 @@ def _fusion_config(args: argparse.Namespace):
     if args.smooth and kind != "kalman":
         raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
                          f"--filter {kind}")
+    if kind in ("none", "holt", "one-euro"):
+        ignored = [dest for dest in FILTER_FLAGS if getattr(args, dest) not in (None, False)]
+        if ignored:
+            raise InputError(f"--{ignored[0].replace('_', '-')} sets the Kalman and particle "
+                             f"filters; --filter {kind} does not use it")
     motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion, args.motion)
     changes = {
         "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
-                                     ("smooth", args.smooth or None)) if v is not None},
+                                     ("smooth", args.smooth or None),
+                                     ("process_noise", args.process_noise)) if v is not None},
         "rule": {"rule": args.rule} if args.rule else {},
         "constraints": {"enabled": False} if args.no_constraints else {},
         "outliers": {"enabled": False} if args.no_outliers else {},
         "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
         "particles": {PARTICLE_FLAGS[dest]: getattr(args, dest) for dest in given},
+        "association": {} if args.max_people is None else {"max_people": args.max_people},
     }
-    if args.process_noise is not None:
-        changes["filter"]["process_noise"] = args.process_noise
-    if args.max_people is not None:
-        changes["association"] = {"max_people": args.max_people}
-    return config.with_changes(**changes)
+    try:
+        return config.with_changes(**changes)
+    except InputError as error:
+        key = error.message.split(" ", 1)[0]
+        if key in FLAG_KEYS:
+            raise InputError(f"{FLAG_KEYS[key]}: {error.message.split(' ', 1)[1]}") from None
+        raise
 
 
-def _progress_printer():
-    if not sys.stderr.isatty():
-        return None
+def _progress(what: str):
+    """A progress display for ``what`` on stderr: a bar on a terminal, else a line every
+    ten seconds (so a log or a CI run still shows that work goes on)."""
+    import time
+
+    start: list[float] = []
+    last: list[float] = []
 
     def show(done: int, total: int) -> None:
-        width = 30
-        filled = int(width * done / max(total, 1))
-        end = "\n" if done >= total else ""
-        print(f"\rfusing [{'#' * filled}{'.' * (width - filled)}] {done}/{total} frames",
-              end=end, file=sys.stderr, flush=True)
+        now = time.monotonic()
+        if not start:  # the clock starts with the work, not with the reading before it
+            start.append(now)
+            last.append(now)
+        if sys.stderr.isatty():
+            width = 30
+            filled = int(width * done / max(total, 1))
+            end = "\n" if done >= total else ""
+            print(f"\r{what} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
+                  end=end, file=sys.stderr, flush=True)
+        elif now - last[0] >= 10.0 and done < total:
+            last[0] = now
+            left = (now - start[0]) / max(done, 1) * (total - done)
+            print(f"skelfuse: {what}: {done:,} of {total:,} ({100 * done / total:.0f} %), "
+                  f"{now - start[0]:.0f} s so far, about {left:.0f} s to go", file=sys.stderr,
+                  flush=True)
 
     return show
 
@@ -120,6 +241,8 @@ def _progress_printer():
 def _cmd_fuse(args: argparse.Namespace) -> int:
     from .fusion.files import fuse_files
 
+    _check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
+                  "fuse writes the fused-skeleton CSV")
     config = _fusion_config(args)
     if config.filter.kind == "particle":
         from .fusion.pipeline import warm_up
@@ -129,75 +252,52 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
         print(f"skelfuse fuse: particle filter kernels {how} in {seconds:.1f} s; "
               f"{config.particles.count} particles per joint", file=sys.stderr)
     result = fuse_files(args.inputs, args.output, calibration=args.calibration, config=config,
-                        progress=_progress_printer())
+                        progress=_progress("fusing"), calibration_seconds=args.sample,
+                        notify=lambda text: print(f"skelfuse fuse: {text}", file=sys.stderr,
+                                                  flush=True),
+                        **_read_options(args))
     if result.calibrated_here:
         quality = result.calibration.extra["quality"]
         residuals = ", ".join(f"{pair} {entry['median_mm']} mm"
                               for pair, entry in quality["pairs"].items())
-        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons first "
-              f"(verdict {quality['verdict']}; pair residual medians {residuals}; save one "
-              "with skelfuse calibrate)", file=sys.stderr)
-    estimate = result.estimate
-    frames = estimate.timestamps.size
-    rate = frames / result.seconds if result.seconds > 0 else float("inf")
-    print(f"fused {len(result.cameras)} cameras into {estimate.person_ids.size} person(s), "
-          f"{frames} frames ({config.rule.rule}, {config.filter.kind}"
-          f"{', smoothed' if config.filter.smooth and config.filter.kind == 'kalman' else ''}; "
-          f"{rate:,.0f} frames/s): "
-          f"wrote {args.output}")
+        window = result.calibration.extra.get("windows")
+        sample = (f" on {window['seconds']:.0f} s of the {window['duration']:.0f} s"
+                  if window else "")
+        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons first"
+              f"{sample} (verdict {quality['verdict']}; pair residual medians {residuals}; "
+              "save one with skelfuse calibrate)", file=sys.stderr)
+    smoothed = ", smoothed" if config.filter.smooth and config.filter.kind == "kalman" else ""
+    print(f"fused {len(result.cameras)} cameras into {result.people} person(s): "
+          f"{result.frames_written:,} of {result.ticks:,} frames have an estimate "
+          f"({config.rule.rule}, {config.filter.kind}{smoothed}); {result.timing()}: "
+          f"wrote {args.output}", file=_report_stream(args.output))
     return EXIT_OK
 
 
-def _takes(inputs: list[str], by_stem: bool) -> list[list[str]]:
-    """Inputs grouped into takes of one rig: a camera named twice starts a new take.
-
-    With ``by_stem`` a file's camera is the last ``_`` part of its name (``a01_s01_e00_v01``
-    is camera ``v01`` of take ``a01_s01_e00``), as the Northwestern-UCLA files are named.
-    """
-    import os
-
-    from .errors import InputError
-    from .io import parse_input
-
-    takes: dict[str, list[str]] = {}
-    order: list[list[str]] = []
-    counts: dict[str, int] = {}
-    for spec in inputs:
-        name, path = parse_input(spec)
-        stem = os.path.splitext(os.path.basename(path))[0]
-        if by_stem and name is None:
-            take, _, name = stem.rpartition("_")
-            if not take:
-                raise InputError("--takes needs file names like TAKE_CAMERA", path)
-            takes.setdefault(take, []).append(f"{name}={path}")
-            continue
-        camera = name or stem
-        index = counts.get(camera, 0)
-        counts[camera] = index + 1
-        while len(order) <= index:
-            order.append([])
-        order[index].append(f"{camera}={path}" if name is None else spec)
-    return list(takes.values()) if by_stem else order
-
-
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import calibrate
     from .calibrate.quality import format_report
+    from .calibrate.session import calibrate_files
     from .calibration import write_calibration
-    from .io import read_recording
 
-    groups = _takes(args.inputs, args.takes)
-    recordings = [read_recording(group) for group in groups]
-    calibration = calibrate(recordings, args.reference, time_offsets=not args.no_time_offsets)
+    _check_output(args.output, args.inputs, ".json", "calibrate writes a calibration JSON")
+    calibration = calibrate_files(args.inputs, args.reference,
+                                  time_offsets=not args.no_time_offsets, by_stem=args.takes,
+                                  seconds=args.sample, **_read_options(args))
     write_calibration(calibration, args.output)
     quality = calibration.extra["quality"]
-    offsets = {name: cam.time_offset for name, cam in calibration.cameras.items()}
-    takes = f", {len(recordings)} takes" if len(recordings) > 1 else ""
-    print(f"calibrated {len(calibration.cameras)} cameras from the skeletons{takes} in "
+    takes = calibration.extra.get("takes")
+    offsets = ({name: cam.time_offset for name, cam in calibration.cameras.items()}
+               if not takes or calibration.extra.get("windows") else None)
+    out = _report_stream(args.output)
+    count = f", {len(takes)} takes" if takes and not calibration.extra.get("windows") else ""
+    window = calibration.extra.get("windows")
+    sample = (f", on {window['seconds']:.0f} s in {window['count']} windows of the "
+              f"{window['duration']:.0f} s recording" if window else "")
+    print(f"calibrated {len(calibration.cameras)} cameras from the skeletons{count}{sample} in "
           f"{calibration.extra['seconds']:.1f} s (reference {calibration.extra['reference']}; "
-          f"floor from the {calibration.extra['floor_method']}); residuals:")
-    print(format_report(quality, offsets if len(recordings) == 1 else None))
-    print(f"wrote {args.output}")
+          f"floor from the {calibration.extra['floor_method']}); residuals:", file=out)
+    print(format_report(quality, offsets), file=out)
+    print(f"wrote {args.output}", file=out)
     return EXIT_OK
 
 
@@ -216,8 +316,26 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# ----- the parser ------------------------------------------------------------------------------
+
+def _reading(parser: argparse.ArgumentParser) -> None:
+    """The flags of every command that reads camera recordings."""
+    parser.add_argument("--max-range", type=_finite, default=20.0, metavar="METRES",
+                        help="a tracked joint further than this from its camera (on any axis) "
+                        "is a glitch (default 20)")
+    parser.add_argument("--out-of-range", choices=["error", "drop"], default="error",
+                        help="such a joint stops the command with an error naming its file "
+                        "and frame (default), or is left out as not tracked")
+
+
+def _sample_flag(parser: argparse.ArgumentParser, default: float = 120.0) -> None:
+    parser.add_argument("--sample", type=_finite, default=default, metavar="SECONDS",
+                        help="calibrate on at most this many seconds of a longer recording, "
+                        f"in windows spread over it (default {default:g}; 0: all of it)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="skelfuse",
         description="Fuse the skeletons seen by several depth cameras into one skeleton per "
         "person.",
@@ -230,37 +348,47 @@ def build_parser() -> argparse.ArgumentParser:
     info = commands.add_parser("info", help="what recordings hold, and whether they are in sync")
     info.add_argument("files", nargs="+", metavar="FILE", help=INPUT_HELP)
     info.add_argument("--json", action="store_true", help="print the facts as JSON")
+    _reading(info)
     info.set_defaults(run=_cmd_info)
 
     convert = commands.add_parser(
         "convert", help="convert between formats; OUT's extension picks the format",
         description="Convert recordings. OUT.csv: the per-camera CSV layout "
         "(frame,time,body,joint,x,y,z,camera,state); OUT.skeleton: NTU RGB+D (one Kinect v2 "
-        "camera); OUT.skf (or any other extension): the native skelfuse recording.",
+        "camera); OUT.skf: the native skelfuse recording. Other extensions are refused. "
+        "'-' writes to standard output (CSV unless --to says otherwise).",
     )
     convert.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
     convert.add_argument("-o", "--output", required=True, metavar="OUT", help="output file")
+    convert.add_argument("--to", choices=["csv", "skeleton", "skf"],
+                         help="the format, for an output whose name does not say (-, a FIFO)")
     convert.add_argument("--compress", action="store_true",
                          help="deflate a native recording (smaller, slower to load)")
+    _reading(convert)
     convert.set_defaults(run=_cmd_convert)
 
     simulate = commands.add_parser(
         "simulate", help="real motion capture seen by a rig of simulated depth cameras",
         description="Simulate a rig of depth cameras watching a motion clip. Writes "
         "DIR/recording.skf (cameras, true calibration, ground truth), DIR/calibration.json "
-        "and DIR/truth.csv; with --export one file per camera.",
+        "and DIR/truth.csv; with --export one file per camera. DIR must be new or empty "
+        "(or --overwrite); its parent folder must exist. The folder is built beside DIR and "
+        "moved into place, so it is never half written.",
     )
     simulate.add_argument("--motion", required=True, metavar="CLIP",
                           help="a BVH file or a shipped clip name (cmu_131_01)")
     simulate.add_argument("--rig", required=True, metavar="RIG",
                           help="front-1, thesis-90, thesis-facing, front-3, around-4, "
-                          "azure-pair, random:SEED or ring:N")
+                          "azure-pair, random:SEED or ring:N (1 to 16)")
     simulate.add_argument("--sensor", default="kinect2", choices=["kinect1", "kinect2", "azure"])
-    simulate.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    simulate.add_argument("--people", type=int, default=1, help="people in the scene")
+    simulate.add_argument("--seed", type=_SEED, default=0, help="random seed (default 0)")
+    simulate.add_argument("--people", type=_whole(1, MAX_SIMULATED_PEOPLE), default=1,
+                          help=f"people in the scene, 1 to {MAX_SIMULATED_PEOPLE} (default 1)")
     simulate.add_argument("-o", "--output", required=True, metavar="DIR")
     simulate.add_argument("--export", choices=["skeleton", "csv"],
                           help="also write one .skeleton (Kinect v2) or .csv file per camera")
+    simulate.add_argument("--overwrite", action="store_true",
+                          help="replace DIR and everything in it")
     simulate.set_defaults(run=_cmd_simulate)
 
     evaluate = commands.add_parser(
@@ -271,16 +399,19 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--truth", required=True, metavar="RECORDING",
                           help="a recording with ground truth (skelfuse simulate's .skf)")
     evaluate.add_argument("--json", metavar="OUT", help="also write every figure as JSON")
+    _reading(evaluate)
     evaluate.set_defaults(run=_cmd_eval)
 
     fuse = commands.add_parser(
         "fuse", help="fuse several cameras into one skeleton per person",
         description="Fuse the skeletons of several cameras. Writes the fused-skeleton CSV "
-        "(frame,time,body,joint,x,y,z; world frame, metres). Without --calibration, a "
-        "recording's own calibration is used, or one is computed from the skeletons.",
+        "(frame,time,body,joint,x,y,z; world frame, metres) as it goes, so a recording of "
+        "any length fuses in bounded memory. Without --calibration, a recording's own "
+        "calibration is used, or one is computed from the skeletons.",
     )
     fuse.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
-    fuse.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    fuse.add_argument("-o", "--output", required=True, metavar="OUT.csv",
+                      help="the fused CSV (- for standard output)")
     fuse.add_argument("--calibration", metavar="CALIB.json")
     fuse.add_argument("--config", metavar="FILE.toml", help="fusion parameters "
                       "(see skelfuse config --defaults); flags override it")
@@ -290,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("--rule", choices=["covariance", "sequential", "average",
                                          "weighted-average", "best-camera",
                                          "extended-best-camera"])
-    fuse.add_argument("--process-noise", type=float, metavar="SCALE",
+    fuse.add_argument("--process-noise", type=_finite, metavar="SCALE",
                       help="multiply every joint group's process noise (more: less lag)")
     fuse.add_argument("--no-constraints", action="store_true", help="no bone-length constraints")
     fuse.add_argument("--no-outliers", action="store_true", help="no innovation gating")
@@ -298,24 +429,27 @@ def build_parser() -> argparse.ArgumentParser:
                       help="swap left and right of camera CAM first (repeatable)")
     fuse.add_argument("--smooth", action="store_true",
                       help="offline Rauch-Tung-Striebel smoothing (best accuracy, not live)")
-    fuse.add_argument("--max-people", type=int, metavar="N")
-    fuse.add_argument("--particles", type=int, metavar="N",
+    fuse.add_argument("--max-people", type=_integer, metavar="N",
+                      help="follow at most N people at once (default 6)")
+    fuse.add_argument("--particles", type=_integer, metavar="N",
                       help="particle filter: particles per joint (default 5000)")
     fuse.add_argument("--resampler", choices=["systematic", "stratified", "residual",
                                               "multinomial"],
                       help="particle filter: resampling scheme (default systematic)")
     fuse.add_argument("--estimator", choices=["mean", "mode"],
                       help="particle filter: weighted mean (default) or histogram mode")
-    fuse.add_argument("--grid", type=float, metavar="METRES",
+    fuse.add_argument("--grid", type=_finite, metavar="METRES",
                       help="particle filter: round particle positions to this grid "
                       "(the thesis's 0.01 or 0.001)")
-    fuse.add_argument("--particle-gate", type=float, metavar="D2",
+    fuse.add_argument("--particle-gate", type=_finite, metavar="D2",
                       help="particle filter: particles further than this squared Mahalanobis "
                       "distance from the measurement get no weight (thesis 3.2.5; default off)")
-    fuse.add_argument("--threads", type=int, metavar="N",
+    fuse.add_argument("--threads", type=_integer, metavar="N",
                       help="particle filter: threads (default: every core)")
-    fuse.add_argument("--seed", type=int, metavar="N",
+    fuse.add_argument("--seed", type=_integer, metavar="N",
                       help="particle filter: random seed (default 0; runs repeat exactly)")
+    _sample_flag(fuse)
+    _reading(fuse)
     fuse.set_defaults(run=_cmd_fuse)
 
     calibrate = commands.add_parser(
@@ -337,6 +471,8 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--takes", action="store_true",
                            help="inputs are takes of one rig named TAKE_CAMERA "
                            "(a01_s01_e00_v01.json: camera v01 of take a01_s01_e00)")
+    _sample_flag(calibrate)
+    _reading(calibrate)
     calibrate.set_defaults(run=_cmd_calibrate)
 
     config = commands.add_parser("config", help="print fusion parameters as TOML")
@@ -347,7 +483,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",
-                      help="folder for the outputs (default: ./skelfuse-demo)")
+                      help="folder for the outputs (default: ./skelfuse-demo; its parent "
+                      "folder must exist)")
     demo.set_defaults(run=_cmd_demo)
     return parser
 
@@ -364,6 +501,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     from .errors import InputError
 
+    handlers = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        # (ValueError: not the main thread, as in a test runner's worker)
+        with contextlib.suppress(AttributeError, ValueError):
+            handlers[name] = signal.signal(getattr(signal, name), _terminate)
     try:
         return args.run(args)
     except InputError as error:
@@ -372,8 +514,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("skelfuse: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("skelfuse: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except BrokenPipeError:
         return EXIT_OK
+    except MemoryError:
+        print(f"skelfuse {args.command}: out of memory (use smaller settings, or split the "
+              "input)", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except OSError as error:
         # output folder missing, disk full, permission denied: the user can fix these
         where = f"{error.filename}: " if error.filename else ""
@@ -385,6 +534,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"skelfuse {args.command}: internal error: {type(error).__name__}: {error} "
               "(run with --debug for the traceback, and please report it)", file=sys.stderr)
         return EXIT_FAILURE
+    finally:
+        for name, handler in handlers.items():
+            signal.signal(getattr(signal, name), handler)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     from .report import format_table
     from .sim.simulate import simulate
 
-    os.makedirs(output, exist_ok=True)
+    _make_folder(output)
     recording = simulate(DEMO_CLIP, DEMO_RIG, "kinect2", seed).recording
     truth = recording.truth
     yield (f"demo: simulated the shipped clip {DEMO_CLIP} ({truth.timestamps.size} frames at "
@@ -77,3 +77,17 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     yield f"demo: wrote {', '.join(written)} in {output}"
     yield (f"demo: fused MPJPE {rows[next(iter(rows))].mpjpe_mm:.1f} mm, "
            f"best camera {rows[best].mpjpe_mm:.1f} mm")
+
+
+def _make_folder(output: str | os.PathLike[str]) -> None:
+    """Create ``output`` (not its parents, as no command does) or reuse it."""
+    from .errors import InputError
+
+    output = os.fspath(output)
+    parent = os.path.dirname(os.path.abspath(output))
+    if not os.path.isdir(parent):
+        raise InputError(f"cannot write: folder {os.path.dirname(output) or '.'!r} does not "
+                         "exist", output)
+    if os.path.exists(output) and not os.path.isdir(output):
+        raise InputError("is a file; the demo writes a folder", output)
+    os.makedirs(output, exist_ok=True)

@@ -15,6 +15,7 @@ keeps its slot from frame to frame while it is seen; a new body takes the lowest
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,8 @@ from .errors import InputError
 from .skeletons import SkeletonDefinition, get_skeleton
 
 __all__ = [
+    "MAX_RANGE_M",
+    "OUT_OF_RANGE",
     "STATE_INFERRED",
     "STATE_NOT_TRACKED",
     "STATE_TRACKED",
@@ -32,7 +35,12 @@ __all__ = [
     "PoseSequence",
     "Recording",
     "assign_slots",
+    "beyond_range",
+    "limit_range",
+    "range_error",
 ]
+
+logger = logging.getLogger(__name__)
 
 STATE_NOT_TRACKED = 0
 STATE_INFERRED = 1
@@ -40,6 +48,13 @@ STATE_TRACKED = 2
 
 #: Frame rate assumed for formats that carry no timestamps (NTU RGB+D, Northwestern-UCLA).
 NOMINAL_RATE_HZ = 30.0
+
+#: No depth camera reports a joint this far away, metres (a Kinect v2 sees to 8 m, an Azure
+#: Kinect to 5.5 m): a coordinate beyond it is a glitch or a unit mistake.
+MAX_RANGE_M = 20.0
+#: What to do with joints beyond the range: stop with an error naming the frame, or drop
+#: them (as if the camera had not tracked them).
+OUT_OF_RANGE = ("error", "drop")
 
 #: Most bodies one camera may report at once. Trackers follow up to six people (Kinect v2,
 #: Azure Kinect); the bound keeps a corrupt file from asking for a huge dense array.
@@ -382,3 +397,54 @@ class Recording:
             for a, b in zip(self.streams(), other.streams(), strict=True)
         )
 
+
+
+def beyond_range(positions: np.ndarray, states: np.ndarray, max_range: float) -> np.ndarray:
+    """``(...)`` bool: tracked or inferred joints (``states`` ``(...)``) whose position
+    ``(..., 3)`` lies beyond ``max_range`` metres of the camera on some axis."""
+    with np.errstate(invalid="ignore"):
+        beyond = (np.abs(positions) > max_range).any(axis=-1)
+    return beyond & (states > STATE_NOT_TRACKED)
+
+
+def range_error(joint: str, body: str, value: float, max_range: float, path: str | None,
+                frame: int) -> InputError:
+    """The error for a joint beyond the range (see :func:`limit_range`)."""
+    return InputError(
+        f"joint {joint} of {body} is {value:.4g} m from the camera, beyond the {max_range:g} m "
+        "any depth camera sees (a glitch or a unit mistake); fix the file, or leave such "
+        "joints out with --out-of-range drop", path, frame=frame)
+
+
+def limit_range(stream: CameraStream, max_range: float = MAX_RANGE_M, policy: str = "error",
+                path: str | None = None) -> CameraStream:
+    """Check that every joint ``stream`` tracks or infers lies within ``max_range`` metres
+    of the camera on each axis.
+
+    ``policy`` ``"error"`` raises :class:`InputError` naming ``path``, the frame, the joint
+    and its value; ``"drop"`` returns the stream with those joints not tracked (NaN), its
+    other joints untouched, and logs how many went. Either way nothing beyond the range
+    reaches a later stage, where one joint at 1e308 m would empty frames or start a person
+    where nobody is.
+    """
+    if policy not in OUT_OF_RANGE:
+        raise InputError(f"--out-of-range must be {' or '.join(OUT_OF_RANGE)}, got {policy!r}")
+    beyond = beyond_range(stream.positions, stream.states, max_range)
+    if not beyond.any():
+        return stream
+    t, b, j = (int(v) for v in np.argwhere(beyond)[0])
+    where = path if path is not None else stream.metadata.get("path", stream.name)
+    if policy == "error":
+        raise range_error(stream.skeleton.joint_names[j], f"body slot {b}",
+                          float(np.abs(stream.positions[t, b, j]).max()), max_range, where, t)
+    positions = stream.positions.copy()
+    states = stream.states.copy()
+    positions[beyond] = np.nan
+    states[beyond] = STATE_NOT_TRACKED
+    logger.warning("%s: left out %d joint report(s) beyond %g m of the camera (the first in "
+                   "frame %d)", where, int(beyond.sum()), max_range, t)
+    return CameraStream(
+        name=stream.name, skeleton=stream.skeleton, timestamps=stream.timestamps,
+        positions=positions, states=states, body_ids=stream.body_ids,
+        orientations=stream.orientations, source_format=stream.source_format,
+        timestamps_nominal=stream.timestamps_nominal, metadata=dict(stream.metadata))

@@ -20,7 +20,7 @@ import numpy as np
 from .calibration import CameraCalibration
 from .errors import InputError
 from .metrics import Evaluation, check_pose_sequence, evaluate
-from .recording import STATE_INFERRED, CameraStream, PoseSequence
+from .recording import MAX_RANGE_M, STATE_INFERRED, CameraStream, PoseSequence
 
 __all__ = ["evaluate_files", "format_table", "pose_sequence_from_stream", "read_estimate"]
 
@@ -160,10 +160,26 @@ def read_estimate(path: str | PathLike[str]) -> PoseSequence:
 # The eval command
 
 
+def _nothing_compared(estimate: PoseSequence, truth: PoseSequence) -> str:
+    """Why no joint of ``estimate`` could be judged against ``truth``."""
+    est, ref = estimate.timestamps, truth.timestamps
+    if not np.isfinite(estimate.positions).any():
+        return "the estimate holds no joint positions: nothing to judge"
+    if est[-1] < ref[0] or est[0] > ref[-1]:
+        return (f"the estimate ({est[0]:.2f}-{est[-1]:.2f} s) and the truth ({ref[0]:.2f}-"
+                f"{ref[-1]:.2f} s) share no time: is the estimate of another recording, or "
+                "on another clock?")
+    return ("no joint of the estimate falls on a frame and joint of the truth: is it of "
+            "another recording?")
+
+
 def evaluate_files(
     estimate_path: str | PathLike[str] | None,
     truth_path: str | PathLike[str],
     json_out: str | PathLike[str] | None = None,
+    *,
+    max_range: float = MAX_RANGE_M,
+    out_of_range: str = "error",
 ) -> str:
     """Judge the estimate in ``estimate_path`` and the baselines against ``truth_path``.
 
@@ -197,7 +213,7 @@ def evaluate_files(
 
     truth_path = fspath(truth_path)
     estimate_path = None if estimate_path is None else fspath(estimate_path)
-    recording = read_file(truth_path)
+    recording = read_file(truth_path, max_range=max_range, out_of_range=out_of_range)
     truth = recording.truth
     if truth is None:
         raise InputError("no ground truth in this recording (evaluation needs one, as "
@@ -210,9 +226,12 @@ def evaluate_files(
     if estimate_path is not None:
         estimate = read_estimate(estimate_path)
         try:
-            results[os.path.basename(estimate_path)] = evaluate(estimate, truth)
+            result = evaluate(estimate, truth)
         except InputError as error:
             raise error.located(estimate_path) from None
+        if result.joint_frames == 0:
+            raise InputError(_nothing_compared(estimate, truth), estimate_path)
+        results[os.path.basename(estimate_path)] = result
     label = next(iter(results), "the baselines")
     try:
         for name, sequence in baselines(recording).items():

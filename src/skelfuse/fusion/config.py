@@ -8,6 +8,7 @@ taken from these objects, never the TOML dictionary.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from os import PathLike, fspath
@@ -43,7 +44,10 @@ FILTERS = ("kalman", "particle", "none", "holt", "one-euro")
 RESAMPLERS = ("systematic", "stratified", "residual", "multinomial")
 ESTIMATORS = ("mean", "mode")
 MOTION_MODELS = ("constant-velocity", "zero-velocity")
-
+#: Most people followed at once: eight cameras of six bodies each, and some to spare.
+MAX_PEOPLE = 64
+#: Most particles per joint (a million already takes about a second a frame here).
+MAX_PARTICLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -89,13 +93,14 @@ class FilterConfig:
     def __post_init__(self) -> None:
         _choice("filter.kind", self.kind, FILTERS)
         _choice("filter.motion", self.motion, MOTION_MODELS)
-        _positive("filter.process_noise", self.process_noise)
-        _positive("filter.zero_velocity_noise", self.zero_velocity_noise)
-        _positive("filter.max_prediction", self.max_prediction)
-        _positive("filter.max_uncertainty", self.max_uncertainty)
-        if self.fixed_lag not in (0, 1):
+        _number("filter.process_noise", self.process_noise, 1e-6, 1e3)
+        _number("filter.zero_velocity_noise", self.zero_velocity_noise, 1e-6, 1e3)
+        _number("filter.max_prediction", self.max_prediction, 1e-3, 60.0)
+        _number("filter.max_uncertainty", self.max_uncertainty, 1e-3, 10.0)
+        if self.fixed_lag not in (0, 1) or isinstance(self.fixed_lag, bool):
             raise InputError(f"filter.fixed_lag must be 0 or 1 frame, got {self.fixed_lag!r}")
-        _group_values("filter.group_process_noise", self.group_process_noise)
+        _flag("filter.smooth", self.smooth)
+        _group_values("filter.group_process_noise", self.group_process_noise, 1e-6, 1e4)
 
 
 @dataclass(frozen=True)
@@ -136,21 +141,16 @@ class ParticleConfig:
     threads: int = 0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.count, int) or self.count < 1:
-            raise InputError(f"particles.count must be a whole number of at least 1, got "
-                             f"{self.count!r}")
+        _number("particles.count", self.count, 1, MAX_PARTICLES, whole=True)
         _choice("particles.resampler", self.resampler, RESAMPLERS)
         _choice("particles.estimator", self.estimator, ESTIMATORS)
-        if not 0.0 <= self.ess_threshold <= 1.0:
-            raise InputError(f"particles.ess_threshold must be in 0..1, got "
-                             f"{self.ess_threshold}")
-        if not 0.0 <= self.rescue_ess <= 1.0:
-            raise InputError(f"particles.rescue_ess must be in 0..1, got {self.rescue_ess}")
-        _non_negative("particles.grid", self.grid)
-        _positive("particles.histogram_bin", self.histogram_bin)
-        _non_negative("particles.outlier_gate", self.outlier_gate)
-        if not isinstance(self.threads, int) or self.threads < 0:
-            raise InputError(f"particles.threads must be 0 or more, got {self.threads!r}")
+        _number("particles.ess_threshold", self.ess_threshold, 0.0, 1.0)
+        _number("particles.rescue_ess", self.rescue_ess, 0.0, 1.0)
+        _number("particles.grid", self.grid, 0.0, 1.0)
+        _number("particles.histogram_bin", self.histogram_bin, 1e-4, 1.0)
+        _number("particles.outlier_gate", self.outlier_gate, 0.0, 1e9)
+        _number("particles.seed", self.seed, 0, 2**63 - 1, whole=True)
+        _number("particles.threads", self.threads, 0, 1024, whole=True)
 
 
 @dataclass(frozen=True)
@@ -192,14 +192,20 @@ class ObservationConfig:
     offset_time: float = 0.3
     #: Largest offset from the consensus one report may teach, metres.
     offset_limit: float = 0.05
+    #: A joint reported further than this from the median of its body's joints is a
+    #: tracker's glitch, not part of that body (no joint of a person lies 1.5 m from the
+    #: middle of their joints), and is ignored, metres: it can neither start a track nor
+    #: pull one.
+    body_radius: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("tracked_sigma", "reference_depth", "ray_factor", "inferred_factor",
-                     "offset_limit"):
-            _positive(f"observation.{name}", getattr(self, name))
-        for name in ("depth_exponent", "score_gain", "angle_gain", "offset_time"):
-            _non_negative(f"observation.{name}", getattr(self, name))
-        _group_values("observation.group_scale", self.group_scale)
+        for name, low, high in (("tracked_sigma", 1e-4, 1.0), ("reference_depth", 0.1, 20.0),
+                                ("depth_exponent", 0.0, 4.0), ("ray_factor", 0.1, 100.0),
+                                ("inferred_factor", 1e-2, 1e3), ("score_gain", 0.0, 1e3),
+                                ("angle_gain", 0.0, 1e3), ("offset_time", 0.0, 3600.0),
+                                ("offset_limit", 1e-4, 10.0), ("body_radius", 0.3, 20.0)):
+            _number(f"observation.{name}", getattr(self, name), low, high)
+        _group_values("observation.group_scale", self.group_scale, 1e-3, 1e3)
 
 
 @dataclass(frozen=True)
@@ -224,8 +230,9 @@ class RuleConfig:
 
     def __post_init__(self) -> None:
         _choice("rule.rule", self.rule, RULES)
-        _positive("rule.best_weight", self.best_weight)
-        _non_negative("rule.other_weight", self.other_weight)
+        _flag("rule.soft_inferred", self.soft_inferred)
+        _number("rule.best_weight", self.best_weight, 1e-6, 1e6)
+        _number("rule.other_weight", self.other_weight, 0.0, 1e6)
 
 
 @dataclass(frozen=True)
@@ -261,14 +268,13 @@ class OutlierConfig:
     reacquire_frames: int = 2
 
     def __post_init__(self) -> None:
-        _positive("outliers.gate", self.gate)
-        _positive("outliers.soft_gate", self.soft_gate)
-        _group_values("outliers.group_gate", self.group_gate)
-        if self.force_after < 1:
-            raise InputError(f"outliers.force_after must be at least 1, got {self.force_after}")
-        if self.reacquire_frames < 1:
-            raise InputError("outliers.reacquire_frames must be at least 1, got "
-                             f"{self.reacquire_frames}")
+        _flag("outliers.enabled", self.enabled)
+        _flag("outliers.relative", self.relative)
+        _number("outliers.gate", self.gate, 1e-3, 1e9)
+        _number("outliers.soft_gate", self.soft_gate, 1e-3, 1e9)
+        _group_values("outliers.group_gate", self.group_gate, 1e-3, 1e3)
+        _number("outliers.force_after", self.force_after, 1, 10_000, whole=True)
+        _number("outliers.reacquire_frames", self.reacquire_frames, 1, 1000, whole=True)
 
 
 @dataclass(frozen=True)
@@ -291,9 +297,10 @@ class LabelConfig:
     mirror: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        _non_negative("labels.margin", self.margin)
-        if self.frames < 1 or self.flip_after < 1:
-            raise InputError("labels.frames and labels.flip_after must be at least 1")
+        _flag("labels.auto", self.auto)
+        _number("labels.margin", self.margin, 0.0, 10.0)
+        _number("labels.frames", self.frames, 1, 10_000, whole=True)
+        _number("labels.flip_after", self.flip_after, 1, 10_000, whole=True)
         object.__setattr__(self, "mirror", tuple(self.mirror))
 
 
@@ -319,12 +326,12 @@ class ConstraintConfig:
     sweeps: int = 3
 
     def __post_init__(self) -> None:
-        _positive("constraints.tolerance", self.tolerance)
-        if not 0.0 <= self.stiffness <= 1.0:
-            raise InputError(f"constraints.stiffness must be in 0..1, got {self.stiffness}")
-        if self.min_samples < 1 or self.update_every < 1 or self.sweeps < 0:
-            raise InputError("constraints.min_samples and update_every must be at least 1, "
-                             "sweeps at least 0")
+        _flag("constraints.enabled", self.enabled)
+        _number("constraints.tolerance", self.tolerance, 1e-4, 10.0)
+        _number("constraints.stiffness", self.stiffness, 0.0, 1.0)
+        _number("constraints.min_samples", self.min_samples, 1, 1_000_000, whole=True)
+        _number("constraints.update_every", self.update_every, 1, 1_000_000, whole=True)
+        _number("constraints.sweeps", self.sweeps, 0, 100, whole=True)
 
 
 @dataclass(frozen=True)
@@ -340,10 +347,9 @@ class AssociationConfig:
     timeout: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.max_people < 1:
-            raise InputError(f"association.max_people must be at least 1, got {self.max_people}")
-        _positive("association.gate", self.gate)
-        _positive("association.timeout", self.timeout)
+        _number("association.max_people", self.max_people, 1, MAX_PEOPLE, whole=True)
+        _number("association.gate", self.gate, 0.01, 100.0)
+        _number("association.timeout", self.timeout, 1e-3, 3600.0)
 
 
 @dataclass(frozen=True)
@@ -362,9 +368,10 @@ class FusionConfig:
     rate: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.rate, int | float) and 0 <= self.rate < 1e4):
-            raise InputError(f"rate must be 0 (the cameras' own) or a rate in Hz, got "
-                             f"{self.rate!r}")
+        if not (isinstance(self.rate, int | float) and not isinstance(self.rate, bool)
+                and 0 <= self.rate <= 1000):
+            raise InputError(f"rate must be 0 (the cameras' own) or a rate in Hz up to 1000, "
+                             f"got {self.rate!r}")
 
     def with_changes(self, **tables: dict[str, Any]) -> FusionConfig:
         """A copy with some fields replaced: ``with_changes(rule={"rule": "average"})``."""
@@ -380,21 +387,32 @@ def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
         raise InputError(f"{name} is {value!r}; expected one of {', '.join(choices)}")
 
 
-def _positive(name: str, value: float) -> None:
-    if not isinstance(value, int | float) or not value > 0:
-        raise InputError(f"{name} must be a positive number, got {value!r}")
+def _number(name: str, value: Any, low: float, high: float, *, whole: bool = False) -> None:
+    """Refuse anything but a finite number (a whole one with ``whole``) in [low, high]: a
+    value outside it would make the filter overflow, allocate absurdly or do nothing."""
+    ok = (isinstance(value, int | float) and not isinstance(value, bool)
+          and (isinstance(value, int) or not whole) and math.isfinite(value)
+          and low <= value <= high)
+    if not ok:
+        kind = "a whole number" if whole else "a number"
+        raise InputError(f"{name} must be {kind} from {_shown(low)} to {_shown(high)}, got "
+                         f"{value!r}")
 
 
-def _non_negative(name: str, value: float) -> None:
-    if not isinstance(value, int | float) or not value >= 0:
-        raise InputError(f"{name} must be zero or more, got {value!r}")
+def _shown(bound: float) -> str:
+    return f"{bound:,}" if isinstance(bound, int) else f"{bound:g}"
 
 
-def _group_values(name: str, values: Any) -> None:
+def _flag(name: str, value: Any) -> None:
+    if not isinstance(value, bool):
+        raise InputError(f"{name} must be true or false, got {value!r}")
+
+
+def _group_values(name: str, values: Any, low: float, high: float) -> None:
     if set(values) != set(JOINT_GROUPS):
         raise InputError(f"{name} must give every joint group {', '.join(JOINT_GROUPS)}")
     for group, value in values.items():
-        _positive(f"{name}.{group}", value)
+        _number(f"{name}.{group}", value, low, high)
 
 
 _TABLES = {
@@ -409,6 +427,10 @@ _TABLES = {
 }
 
 
+#: A configuration file is a few kilobytes; anything over this is not one.
+_MAX_CONFIG_BYTES = 2**20
+
+
 def load_config(path: str | PathLike[str] | None = None) -> FusionConfig:
     """The defaults, or the defaults changed by a TOML file (unknown keys are an error)."""
     if path is None:
@@ -416,11 +438,21 @@ def load_config(path: str | PathLike[str] | None = None) -> FusionConfig:
     path = fspath(path)
     try:
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            raw = f.read(_MAX_CONFIG_BYTES + 1)
+    except IsADirectoryError:
+        raise InputError("is a folder, not a configuration file", path) from None
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
+    if len(raw) > _MAX_CONFIG_BYTES:
+        raise InputError("too large for a configuration file (over 1 MB): is it one?", path)
+    try:
+        data = tomllib.loads(raw.removeprefix(b"\xef\xbb\xbf").decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputError("not a TOML file: it is not UTF-8 text", path) from None
     except tomllib.TOMLDecodeError as error:
         raise InputError(f"not valid TOML: {error}", path) from None
+    except RecursionError:
+        raise InputError("not valid TOML: nested too deeply", path) from None
     try:
         return _from_dict(data)
     except InputError as error:

@@ -1,15 +1,23 @@
-"""``skelfuse fuse``: read inputs, calibrate if needed, fuse, write the output CSV."""
+"""``skelfuse fuse``: open inputs, calibrate if needed, fuse, write the output CSV as it goes.
+
+Inputs are opened as a :class:`~skelfuse.io.source.RecordingSource` (long files are indexed
+and read back a range of frames at a time), fused a chunk of ticks at a time
+(:meth:`~skelfuse.fusion.pipeline.Fuser.chunks`) and written as they come
+(:class:`~skelfuse.io.csv.FusedCsvWriter`), so memory does not grow with the recording.
+"""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from os import PathLike, fspath
 
-from ..calibration import Calibration, read_calibration
+import numpy as np
+
+from ..calibration import Calibration, CameraCalibration, read_calibration
 from ..errors import InputError
-from ..recording import PoseSequence
+from ..recording import MAX_RANGE_M
 from .config import FusionConfig
 
 __all__ = ["FuseResult", "fuse_files"]
@@ -17,13 +25,41 @@ __all__ = ["FuseResult", "fuse_files"]
 
 @dataclass
 class FuseResult:
-    """What ``fuse_files`` did, for the CLI to report."""
+    """What ``fuse_files`` did, for the CLI to report.
 
-    estimate: PoseSequence
+    Attributes
+    ----------
+    calibration:
+        The calibration fused with.
+    calibrated_here:
+        It was computed from the inputs' skeletons (no file, none in the inputs).
+    cameras:
+        Camera names, in input order.
+    ticks, frames_written, people:
+        Output frames, those with at least one estimated joint (the ones in the file), and
+        the distinct people written.
+    seconds:
+        Wall time of each stage: ``read`` (opening and checking the inputs), ``calibrate``,
+        ``fuse`` (fusing and writing, reading frames as needed) and ``total``.
+    """
+
     calibration: Calibration
     calibrated_here: bool
-    seconds: float
     cameras: list[str]
+    ticks: int
+    frames_written: int
+    people: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def timing(self) -> str:
+        """``"12.3 s in all (reading 2.0, calibrating 4.1, fusing and writing 6.2 s)"``."""
+        s = self.seconds
+        parts = [f"reading {s['read']:.1f}"]
+        if self.calibrated_here:
+            parts.append(f"calibrating {s['calibrate']:.1f}")
+        parts.append(f"fusing and writing {s['fuse']:.1f} s")
+        rate = self.ticks / s["total"] if s["total"] > 0 else float("inf")
+        return f"{s['total']:.1f} s in all ({', '.join(parts)}; {rate:,.0f} frames/s)"
 
 
 def fuse_files(
@@ -33,42 +69,65 @@ def fuse_files(
     calibration: str | PathLike[str] | None = None,
     config: FusionConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+    calibration_seconds: float = 120.0,
+    max_range: float = MAX_RANGE_M,
+    out_of_range: str = "error",
 ) -> FuseResult:
     """Fuse the cameras in ``inputs`` (``PATH`` or ``NAME=PATH``) and write ``output``.
 
     The calibration comes from ``calibration`` (a JSON file), else from the inputs (a
     simulated recording carries its own), else it is computed from the skeletons
-    (:func:`skelfuse.calibrate.calibrate`), which ``calibrated_here`` reports.
-    The output is the fused-skeleton CSV (INTERFACES.md): world frame, metres.
+    (:func:`~skelfuse.calibrate.session.calibrate_source`, on at most
+    ``calibration_seconds`` of a longer recording), which ``calibrated_here`` reports and
+    ``notify`` is told of before it starts. The output is the fused-skeleton CSV
+    (INTERFACES.md): world frame, metres. A run that would write no estimate at all raises
+    :class:`InputError` and writes nothing.
     """
-    from ..calibrate import calibrate, kabsch_calibration
-    from ..io import read_recording
-    from ..io.csv import write_fused_csv
-    from .pipeline import fuse_recording
+    from ..calibrate.session import calibrate_source
+    from ..io.csv import FusedCsvWriter
+    from ..io.source import open_recording
+    from .pipeline import Fuser
 
-    recording = read_recording(inputs)
-    for stream in recording.streams():
+    started = time.perf_counter()
+    source = open_recording(inputs, max_range=max_range, out_of_range=out_of_range)
+    for stream in source.streams():
         if not stream.has_positions:
             raise InputError(f"camera {stream.name!r} holds joint orientations only, no "
                              "positions: fuse the positions files", stream.metadata.get("path"))
+    read = time.perf_counter()
     calibrated_here = False
     if calibration is not None:
         cal = read_calibration(calibration)
         path = fspath(calibration)
-        for name in recording.camera_names:
+        for name in source.camera_names:
             cal.camera(name, path)
-    elif recording.calibration is not None:
-        cal = recording.calibration
-    elif len(recording.cameras) > 1:
-        cal = calibrate(recording)
+    elif source.calibration is not None:
+        cal = source.calibration
+    elif len(source.cameras) > 1:
+        if notify is not None:
+            notify(f"no calibration given: calibrating {len(source.cameras)} cameras from the "
+                   "skeletons first")
+        cal = calibrate_source(source, seconds=calibration_seconds)
         calibrated_here = True
-    else:
-        cal = kabsch_calibration(recording)  # one camera: its frame is the world
-    if len(recording.cameras) == 0:
-        raise InputError("no cameras in the inputs")
-    start = time.perf_counter()
-    estimate = fuse_recording(recording, cal, config, progress=progress)
-    seconds = time.perf_counter() - start
-    write_fused_csv(output, estimate.timestamps, estimate.positions, estimate.person_ids,
-                    estimate.skeleton.joint_names)
-    return FuseResult(estimate, cal, calibrated_here, seconds, recording.camera_names)
+    else:  # one camera: its frame is the world
+        name = source.camera_names[0]
+        cal = Calibration({name: CameraCalibration(np.eye(4), 0.0, {"reference": True})},
+                          extra={"method": "one camera: its frame is the world",
+                                 "reference": name})
+    calibrated = time.perf_counter()
+    fuser = Fuser(source.camera_names, [s.skeleton for s in source.streams()], cal, config)
+    with FusedCsvWriter(output, fuser.skeleton.joint_names) as writer:
+        for chunk in fuser.chunks(source, progress=progress):
+            writer.write(chunk)
+        if writer.frames_written == 0:
+            seen = any((s.body_ids >= 0).any() for s in source.streams())
+            raise InputError(
+                "nothing to write: no joint of any frame got an estimate (check the "
+                "calibration and the fusion settings)" if seen else
+                "nothing to write: no camera saw anybody in any frame", fspath(output))
+    done = time.perf_counter()
+    return FuseResult(cal, calibrated_here, source.camera_names, writer.ticks,
+                      writer.frames_written, writer.people,
+                      {"read": read - started, "calibrate": calibrated - read,
+                       "fuse": done - calibrated, "total": done - started})

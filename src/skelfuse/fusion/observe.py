@@ -1,9 +1,10 @@
 """Sync, to world, skeleton mapping and the noise model: camera frames in, observations out.
 
-The stages before the sequential filter, vectorised over ticks. :func:`frames_from_recording`
-groups a whole recording into framesets (one per output tick); :func:`frames_from_frameset`
-does the same for one live frameset; both end in :func:`observations`, so online and offline
-observations are the same computation.
+The stages before the sequential filter, vectorised over ticks. :func:`frames_for_ticks`
+groups a recording's frames into framesets (one per output tick of :func:`tick_grid`, a
+chunk of ticks at a time), :func:`frames_from_recording` all of them at once, and
+:func:`frames_from_frameset` one live frameset; all end in :func:`observations`, so online
+and offline observations are the same computation.
 
 Shapes: ``K`` ticks, ``C`` cameras, ``B`` body slots (the most any camera reported), ``J``
 joints of the fused skeleton. Positions are metres in the world frame.
@@ -22,7 +23,6 @@ from ..recording import (
     NOMINAL_RATE_HZ,
     STATE_INFERRED,
     STATE_TRACKED,
-    CameraStream,
     Recording,
 )
 from ..skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
@@ -33,10 +33,12 @@ __all__ = [
     "CameraFrame",
     "Observations",
     "RawFrames",
+    "frames_for_ticks",
     "frames_from_frameset",
     "frames_from_recording",
     "fused_skeleton",
     "observations",
+    "tick_grid",
 ]
 
 
@@ -113,8 +115,13 @@ def fused_skeleton(skeletons: Sequence[SkeletonDefinition]) -> SkeletonDefinitio
     return skeletons[0] if len(names) == 1 else get_skeleton("kinect_v2")
 
 
-def _ticks(streams: Sequence[CameraStream], offsets: Sequence[float], rate: float) -> np.ndarray:
-    """Output ticks on the world clock covering every camera."""
+def tick_grid(streams: Sequence, offsets: Sequence[float], rate: float) -> np.ndarray:
+    """``(K,)`` output ticks, seconds on the world clock, covering every camera.
+
+    ``streams`` are camera streams or :class:`~skelfuse.io.source.StreamSource` objects
+    (only their timestamps are used); ``offsets`` their clock offsets (s); ``rate`` the
+    output rate in Hz, 0 for the fastest camera's.
+    """
     if all(s.timestamps_nominal for s in streams) and not any(offsets):
         # synchronised files without timestamps: output frame k is input frame k
         return np.arange(max(s.n_frames for s in streams)) / NOMINAL_RATE_HZ
@@ -130,34 +137,52 @@ def _ticks(streams: Sequence[CameraStream], offsets: Sequence[float], rate: floa
     return start + period * np.arange(count)
 
 
-def frames_from_recording(
-    recording: Recording, calibration: Calibration, rate: float = 0.0
-) -> RawFrames:
-    """Group a recording into one frameset per output tick (the sync stage).
+def frames_for_ticks(streams: Sequence, ticks: np.ndarray, offsets: Sequence[float]
+                     ) -> RawFrames:
+    """The frameset of each tick in ``ticks`` (the sync stage), reading from each camera
+    only the frames those ticks need.
 
-    Timestamped cameras are put on the world clock with the calibration's ``time_offset``;
-    each tick takes each camera's nearest frame within half a frame period, and a camera with
-    no such frame contributes nothing at that tick.
+    ``streams`` are :class:`~skelfuse.io.source.StreamSource` objects; each tick takes each
+    camera's nearest frame within half a frame period of it (clock offsets applied), and a
+    camera with no such frame contributes nothing at that tick. The same ticks give the
+    same framesets however the recording is cut into calls.
     """
-    streams = recording.streams()
-    offsets = [calibration.camera(s.name).time_offset for s in streams]
-    ticks = _ticks(streams, offsets, rate)
     positions, states, ids = [], [], []
     for stream, offset in zip(streams, offsets, strict=True):
         index = match_frames(stream.timestamps, ticks, time_offset=offset)
         have = index >= 0
-        take = np.where(have, index, 0)
-        p = stream.positions[take]
-        s = stream.states[take]
-        b = stream.body_ids[take]
+        slots, joints = stream.body_ids.shape[1], stream.n_joints
+        if not have.any():
+            positions.append(np.full((ticks.size, slots, joints, 3), np.nan))
+            states.append(np.zeros((ticks.size, slots, joints), np.uint8))
+            ids.append(np.full((ticks.size, slots), -1, np.int64))
+            continue
+        first, last = int(index[have].min()), int(index[have].max()) + 1
+        frames = stream.frames(first, last)
+        take = np.where(have, index - first, 0)
+        p = frames.positions[take]
+        s = frames.states[take]
+        b = frames.body_ids[take]
         p[~have] = np.nan
         s[~have] = 0
         b[~have] = -1
         positions.append(p)
         states.append(s)
         ids.append(b)
-    return RawFrames(ticks, [s.name for s in streams], [s.skeleton for s in streams],
-                     positions, states, ids)
+    return RawFrames(np.asarray(ticks, np.float64), [s.name for s in streams],
+                     [s.skeleton for s in streams], positions, states, ids)
+
+
+def frames_from_recording(
+    recording: Recording, calibration: Calibration, rate: float = 0.0
+) -> RawFrames:
+    """Group a whole recording into one frameset per output tick (see
+    :func:`frames_for_ticks` and :func:`tick_grid`)."""
+    from ..io.source import StreamSource
+
+    streams = [StreamSource.from_stream(s) for s in recording.streams()]
+    offsets = [calibration.camera(s.name).time_offset for s in streams]
+    return frames_for_ticks(streams, tick_grid(streams, offsets, rate), offsets)
 
 
 def frames_from_frameset(
@@ -219,6 +244,7 @@ def observations(
         ids[:, c, :b] = raw.body_ids[c]
         depth[:, c, :b] = p[..., 2]
     absent = ~np.isfinite(positions).all(axis=-1) | (ids[..., None] < 0)
+    absent |= _glitches(positions, states > 0, config.observation.body_radius)
     states[absent] = 0
     positions[absent] = np.nan
     seen = states > 0
@@ -228,6 +254,26 @@ def observations(
     sigmas = _sigmas(config.observation, skeleton, states, depth, scores)
     return Observations(raw.tick_times, positions, states, ids, scores, sigmas,
                         camera_positions)
+
+
+def _glitches(positions: np.ndarray, seen: np.ndarray, radius: float) -> np.ndarray:
+    """``(..., J)`` bool: seen joints further than ``radius`` metres from the median of their
+    body's seen joints (per axis), in positions ``(..., J, 3)``.
+
+    No joint of a person lies that far from the middle of their joints, so such a report is
+    a tracker's glitch; left in, a single one would start a track where nobody is, or drag
+    a person's association and estimate metres away."""
+    count = seen.sum(axis=-1)  # (...,)
+    low = np.clip((count - 1) // 2, 0, None)[..., None]
+    high = np.clip(count // 2, 0, None)[..., None]
+    centre = np.empty(positions.shape[:-2] + (3,))
+    for axis in range(3):
+        ordered = np.sort(np.where(seen, positions[..., axis], np.inf), axis=-1)
+        centre[..., axis] = 0.5 * (np.take_along_axis(ordered, low, axis=-1)[..., 0]
+                                   + np.take_along_axis(ordered, high, axis=-1)[..., 0])
+    with np.errstate(invalid="ignore"):
+        distance = np.linalg.norm(positions - centre[..., None, :], axis=-1)
+    return seen & ~(distance <= radius)
 
 
 def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.ndarray,

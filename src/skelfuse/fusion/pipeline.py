@@ -8,7 +8,7 @@ equal. The offline path can add a Rauch–Tung–Striebel smoother (``filter.smo
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numba
@@ -16,6 +16,7 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import InputError
+from ..io.source import RecordingSource
 from ..recording import PoseSequence, Recording
 from ..skeletons import SkeletonDefinition, get_skeleton
 from . import kernel, particles
@@ -24,13 +25,18 @@ from .config import FusionConfig
 from .observe import (
     CameraFrame,
     Observations,
+    frames_for_ticks,
     frames_from_frameset,
-    frames_from_recording,
     fused_skeleton,
     observations,
+    tick_grid,
 )
+from .offline import FusedChunk, PoseCollector, PostProcess
 
-__all__ = ["FusedFrame", "Fuser", "fuse_recording", "warm_up"]
+__all__ = ["CHUNK_BYTES", "FusedFrame", "Fuser", "fuse_recording", "warm_up"]
+
+#: Offline, ticks are fused in chunks of about this many bytes of observations and output.
+CHUNK_BYTES = 24 * 2**20
 
 
 @dataclass
@@ -85,10 +91,28 @@ class Fuser:
         self.calibration = calibration
         self.skeleton = (fused_skeleton(self.camera_skeletons) if skeleton is None
                          else get_skeleton(skeleton))
+        self._check_memory()
         self._static = _static_arrays(self.skeleton, self.config)
         self.reset()
 
     # ----- state ------------------------------------------------------------------------
+    def _check_memory(self) -> None:
+        """Refuse settings whose state cannot fit in memory, before allocating it."""
+        from ..memory import check_memory
+
+        people = self.config.association.max_people
+        joints = self.skeleton.n_joints
+        dims, count = _particle_shape(self.config)
+        per_person = joints * (1200 + 24 * len(self.cameras)) + len(self.skeleton.bones) * (
+            BINS * 8 + 64)
+        clouds = joints * (dims + 1) * count * 4
+        scratch = numba.config.NUMBA_NUM_THREADS * (dims + 4) * count * 4
+        needed = people * (per_person + clouds) + scratch
+        what = f"--max-people {people}"
+        if count:
+            what += f" with --particles {count:,} for {joints} joints"
+        check_memory(needed, what)
+
     def reset(self) -> None:
         """Forget everyone: the next tick starts afresh."""
         people = self.config.association.max_people
@@ -170,44 +194,67 @@ class Fuser:
         return previous
 
     # ----- offline ----------------------------------------------------------------------
-    def run(self, recording: Recording, *, progress=None) -> PoseSequence:
+    def run(self, recording: Recording | RecordingSource, *, progress=None) -> PoseSequence:
         """Fuse a whole recording; returns the people as a :class:`PoseSequence` (world).
 
         ``progress``, if given, is called with ``(done, total)`` ticks as work proceeds.
+        The same computation as :meth:`chunks`, gathered into one sequence.
         """
+        collector = PoseCollector(self.skeleton)
+        for chunk in self.chunks(recording, progress=progress):
+            collector.add(chunk)
+        return collector.sequence()
+
+    def chunks(self, recording: Recording | RecordingSource, *, progress=None
+               ) -> Iterator[FusedChunk]:
+        """Fuse a recording a chunk of ticks at a time, yielding final estimates in tick
+        order (:class:`~skelfuse.fusion.offline.FusedChunk`, person slots).
+
+        Only the frames each chunk needs are read from ``recording`` (a
+        :class:`~skelfuse.io.source.RecordingSource` reads them from disk), and the filter's
+        state goes on from chunk to chunk, so memory does not grow with the recording and
+        the estimates are those of one pass over every tick.
+        """
+        if isinstance(recording, Recording):
+            recording = RecordingSource.from_recording(recording)
         self._check_cameras(recording)
         self.reset()
-        raw = frames_from_recording(recording, self.calibration, self.config.rate)
-        prepared = observations(raw, self.calibration, self.skeleton, self.config)
-        smooth = self.config.filter.smooth and self.config.filter.kind == "kalman"
-        out, out_ids, lagged, lagged_ids, stored = self._advance(prepared, store=smooth,
-                                                                 progress=progress)
-        sequence_out = out
-        if self.config.filter.fixed_lag and not smooth and out.shape[0] > 1:
-            # tick k's estimate is the one smoothed at tick k + 1, as step() returns it
-            sequence_out = out.copy()
-            sequence_out[:-1] = lagged[1:]
-            same = lagged_ids[1:] == out_ids[:-1]
-            sequence_out[:-1][~same] = out[:-1][~same]
-        if smooth:
-            sequence_out = _rts_smooth(out, out_ids, stored,
-                                       self.config.filter.motion == "zero-velocity")
-        result = _to_pose_sequence(prepared.tick_times, sequence_out, out_ids, self.skeleton)
-        if self.config.filter.kind in ("holt", "one-euro"):
-            from .smoothers import smooth_pose_sequence
+        streams = recording.streams()
+        offsets = [self.calibration.camera(s.name).time_offset for s in streams]
+        ticks = tick_grid(streams, offsets, self.config.rate)
+        post = PostProcess(self.config, self.skeleton)
+        size = self._chunk_ticks(streams)
+        for start in range(0, ticks.size, size):
+            part = ticks[start:start + size]
+            raw = frames_for_ticks(streams, part, offsets)
+            prepared = observations(raw, self.calibration, self.skeleton, self.config)
+            out, out_ids, lagged, lagged_ids, stored = self._advance(prepared,
+                                                                     store=post.smooth)
+            yield from post.push(part, out, out_ids, lagged, lagged_ids, stored)
+            if progress is not None:
+                progress(start + part.size, ticks.size)
+        yield from post.flush()
 
-            result = smooth_pose_sequence(result, self.config.filter.kind)
-        if smooth and self.config.constraints.enabled:
-            result.positions[:] = _constrain_sequence(result.positions, self.skeleton,
-                                                      self.config.constraints)
-        return result
+    def _chunk_ticks(self, streams) -> int:
+        """Ticks per chunk: a few tens of megabytes of observations and filter output, and
+        (for the particle filter) a fraction of a second of work, so Ctrl-C is heard."""
+        slots = max([s.body_ids.shape[1] for s in streams] + [1])
+        per_tick = (len(streams) * slots * self.skeleton.n_joints * 80
+                    + self.config.association.max_people * self.skeleton.n_joints * 60)
+        if self.config.filter.smooth and self.config.filter.kind == "kalman":
+            per_tick += self.config.association.max_people * self.skeleton.n_joints * 700
+        size = int(np.clip(CHUNK_BYTES // per_tick, 16, 3000))
+        if self.config.filter.kind == "particle":
+            work = self.config.particles.count * self.skeleton.n_joints
+            size = min(size, max(1, 20_000_000 // work))
+        return size
 
-    def _check_cameras(self, recording: Recording) -> None:
+    def _check_cameras(self, recording) -> None:
         if recording.camera_names != self.cameras:
             raise InputError(f"the recording's cameras {recording.camera_names} are not the "
                              f"fuser's {self.cameras}")
 
-    def _advance(self, prepared: Observations, store: bool, progress=None):
+    def _advance(self, prepared: Observations, store: bool):
         ticks = prepared.tick_times.shape[0]
         people = self.config.association.max_people
         joints = self.skeleton.n_joints
@@ -224,22 +271,15 @@ class Fuser:
         if self.config.filter.kind == "particle":
             threads = self.config.particles.threads or numba.config.NUMBA_NUM_THREADS
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        chunk = ticks if progress is None else max(1, min(ticks, 3000))
-        for start in range(0, ticks, chunk):
-            stop = min(ticks, start + chunk)
-            part = slice(start, stop)
-            sub = {k: (v[part] if store else v) for k, v in stored.items()}
-            kernel.fuse_ticks(
-                prepared.tick_times[part], prepared.positions[part], prepared.states[part],
-                prepared.body_ids[part], prepared.scores[part], prepared.sigmas[part],
-                prepared.camera_positions,
-                *self._static["arrays"],
-                **self._state, **self._static["particles"],
-                out=out[part], out_ids=out_ids[part], lagged=lagged[part],
-                lagged_ids=lagged_ids[part], store=store, **sub,
-            )
-            if progress is not None:
-                progress(stop, ticks)
+        kernel.fuse_ticks(
+            prepared.tick_times, prepared.positions, prepared.states,
+            prepared.body_ids, prepared.scores, prepared.sigmas,
+            prepared.camera_positions,
+            *self._static["arrays"],
+            **self._state, **self._static["particles"],
+            out=out, out_ids=out_ids, lagged=lagged, lagged_ids=lagged_ids, store=store,
+            **stored,
+        )
         return out, out_ids, lagged, lagged_ids, stored
 
 
@@ -350,72 +390,6 @@ def _particle_scratch(config: FusionConfig) -> dict:
         "wbuf": np.zeros((threads, count), np.float32),
         "phist": np.zeros((threads, particles.HIST_CELLS if count else 0), np.float32),
     }
-
-
-def _to_pose_sequence(times: np.ndarray, out: np.ndarray, out_ids: np.ndarray,
-                      skeleton: SkeletonDefinition) -> PoseSequence:
-    """Slots -> people: one column per person id ever seen, in order of appearance."""
-    ids = [int(i) for i in dict.fromkeys(out_ids[out_ids >= 0].tolist())]
-    positions = np.full((times.shape[0], len(ids), skeleton.n_joints, 3), np.nan)
-    for column, person in enumerate(ids):
-        k, p = np.nonzero(out_ids == person)
-        positions[k, column] = out[k, p]
-    return PoseSequence(times, positions, np.array(ids, np.int64), skeleton)
-
-
-def _constrain_sequence(positions: np.ndarray, skeleton: SkeletonDefinition, constraints
-                        ) -> np.ndarray:
-    """Bone constraints on a whole smoothed sequence ``(T, P, J, 3)``: each person's bone
-    lengths are the median over the sequence, and every frame goes through the kernel's own
-    correction (:func:`~skelfuse.fusion.bones.constrain_bones`) with both ends of a bone
-    weighted equally."""
-    from .bones import constrain_bones
-
-    out = positions.copy()
-    bones = skeleton.bones.astype(np.int64)
-    lengths = np.linalg.norm(out[:, :, bones[:, 1]] - out[:, :, bones[:, 0]], axis=-1)
-    with np.errstate(all="ignore"):
-        learned = np.nan_to_num(np.nanmedian(lengths, axis=0))  # (P, bones); 0: not learned
-    ok = np.isfinite(out).all(axis=-1)
-    equal = np.broadcast_to(np.eye(6), (skeleton.n_joints, 6, 6))
-    for k in range(out.shape[0]):
-        for p in range(out.shape[1]):
-            constrain_bones(out[k, p], equal, ok[k, p], learned[p], bones,
-                            constraints.tolerance, constraints.stiffness, constraints.sweeps)
-    return out
-
-
-def _rts_smooth(out, out_ids, stored, zero_velocity: bool) -> np.ndarray:
-    """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time.
-
-    ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with ``C = P_f[k] Fᵀ P_p[k+1]⁻¹``, per
-    joint, where the same person holds the slot in both ticks and the joint is estimated.
-    """
-    xs_f, ps_f, xs_p, ps_p, dts = (stored[k] for k in ("xs_f", "ps_f", "xs_p", "ps_p", "dts"))
-    ticks = out.shape[0]
-    smoothed = xs_f.copy()
-    p_s = ps_f.copy()
-    eye = np.eye(6)
-    for k in range(ticks - 2, -1, -1):
-        same = (out_ids[k] == out_ids[k + 1]) & (out_ids[k] >= 0)
-        valid = same[:, None] & np.isfinite(out[k, :, :, 0]) & np.isfinite(out[k + 1, :, :, 0])
-        if not valid.any():
-            continue
-        dt = dts[k + 1][:, None, None, None]
-        f = np.broadcast_to(eye, (*valid.shape, 6, 6)).copy()
-        if zero_velocity:
-            f[..., 3:, 3:] = 0.0
-        else:
-            f[..., 0, 3] = f[..., 1, 4] = f[..., 2, 5] = dt[..., 0, 0]
-        gain = ps_f[k] @ np.swapaxes(f, -1, -2) @ np.linalg.pinv(ps_p[k + 1])
-        new_x = xs_f[k] + (gain @ (smoothed[k + 1] - xs_p[k + 1])[..., None])[..., 0]
-        new_p = ps_f[k] + gain @ (p_s[k + 1] - ps_p[k + 1]) @ np.swapaxes(gain, -1, -2)
-        smoothed[k] = np.where(valid[..., None], new_x, smoothed[k])
-        p_s[k] = np.where(valid[..., None, None], new_p, p_s[k])
-    result = out.copy()
-    finite = np.isfinite(out[..., 0])
-    result[finite] = smoothed[..., :3][finite]
-    return result
 
 
 def fuse_recording(

@@ -14,9 +14,10 @@ from collections.abc import Sequence
 from os import PathLike, fspath
 
 from ..errors import InputError
-from ..recording import CameraStream, Recording
+from ..recording import MAX_RANGE_M, CameraStream, Recording, limit_range
 
-__all__ = ["FORMATS", "detect_format", "parse_input", "read_file", "read_recording", "write"]
+__all__ = ["FORMATS", "detect_format", "distinct_inputs", "parse_input", "read_file",
+           "read_recording", "write"]
 
 #: Format name -> module (inside :mod:`skelfuse.io`), in the order they are sniffed.
 FORMATS: dict[str, str] = {
@@ -75,14 +76,17 @@ def detect_format(path: str | PathLike[str]) -> str:
     )
 
 
-def read_file(path: str | PathLike[str], name: str | None = None) -> Recording:
+def read_file(path: str | PathLike[str], name: str | None = None, *,
+              max_range: float = MAX_RANGE_M, out_of_range: str = "error") -> Recording:
     """Read one file of any supported format into a :class:`Recording`.
 
     ``name`` renames the camera of a single-camera file (the default is the file's stem).
+    Joints beyond ``max_range`` metres of their camera are an error or are left out, as
+    ``out_of_range`` says (:func:`~skelfuse.recording.limit_range`).
     """
     path = fspath(path)
     fmt = detect_format(path)
-    result = _module(fmt).read(path, name)
+    result = _limited(_module(fmt).read(path, name), max_range, out_of_range, path)
     if isinstance(result, Recording):
         if name is not None:
             if len(result.cameras) != 1:
@@ -108,20 +112,50 @@ def read_file(path: str | PathLike[str], name: str | None = None) -> Recording:
     return Recording.from_streams(streams, metadata={"sources": [path]})
 
 
-def read_recording(inputs: Sequence[str | PathLike[str]]) -> Recording:
+def _limited(result, max_range: float, policy: str, path: str):
+    """A reader's result with every camera held to :func:`limit_range`."""
+    if isinstance(result, Recording):
+        cameras = {name: limit_range(stream, max_range, policy, path)
+                   for name, stream in result.cameras.items()}
+        return Recording(cameras, result.calibration, result.truth, result.metadata)
+    return [limit_range(stream, max_range, policy, path) for stream in result]
+
+
+def distinct_inputs(inputs: Sequence[str | PathLike[str]]) -> list[tuple[str | None, str]]:
+    """``(NAME, PATH)`` of each input, refusing one file given twice (under two names, or
+    two paths to it): its cameras would count as two cameras that agree perfectly."""
+    seen: dict[tuple[int, int], str] = {}
+    out = []
+    for spec in inputs:
+        name, path = parse_input(fspath(spec))
+        try:
+            info = os.stat(path)
+        except OSError:
+            info = None  # the reader says what is wrong with it
+        if info is not None and (info.st_dev, info.st_ino) in seen:
+            raise InputError(f"is given twice (also as {seen[(info.st_dev, info.st_ino)]}): "
+                             "one file is one set of cameras", path)
+        if info is not None:
+            seen[(info.st_dev, info.st_ino)] = fspath(spec)
+        out.append((name, path))
+    return out
+
+
+def read_recording(inputs: Sequence[str | PathLike[str]], *, max_range: float = MAX_RANGE_M,
+                   out_of_range: str = "error") -> Recording:
     """Read command-line inputs (``PATH`` or ``NAME=PATH``) into one recording.
 
     Cameras keep input order. Calibration and ground truth come from the inputs that carry
-    them (native recordings); two inputs carrying them is an error.
+    them (native recordings); two inputs carrying them is an error, and so is one file given
+    twice. ``max_range`` and ``out_of_range`` are :func:`read_file`'s.
     """
     if not inputs:
         raise InputError("no input files given")
     streams: list[CameraStream] = []
     calibration = truth = None
     metadata: dict = {"sources": []}
-    for spec in inputs:
-        name, path = parse_input(fspath(spec))
-        part = read_file(path, name)
+    for name, path in distinct_inputs(inputs):
+        part = read_file(path, name, max_range=max_range, out_of_range=out_of_range)
         streams.extend(part.streams())
         metadata["sources"].append(path)
         for attr in ("calibration", "truth"):
@@ -137,19 +171,52 @@ def read_recording(inputs: Sequence[str | PathLike[str]]) -> Recording:
     return Recording.from_streams(streams, calibration=calibration, truth=truth, metadata=metadata)
 
 
-def write(recording: Recording, path: str | PathLike[str]) -> None:
-    """Write ``recording`` in the format ``path``'s extension picks (atomically).
+#: Output extension -> the format :func:`write` gives it.
+WRITE_FORMATS = {".csv": "csv", ".skeleton": "skeleton", ".skf": "skf"}
 
-    ``.csv`` writes the per-camera CSV layout, ``.skeleton`` the NTU format (one Kinect v2
-    camera), anything else (``.skf`` by convention) the native recording.
+
+def output_format(path: str | PathLike[str], fmt: str | None = None) -> str:
+    """The format to write ``path`` in: ``csv``, ``skeleton`` or ``skf``.
+
+    The extension decides; ``fmt`` names it for outputs whose name cannot (``-``, a device,
+    a FIFO, a name without one of the extensions), where it defaults to ``csv``. An
+    extension that names another format than ``fmt``, or none that skelfuse writes, is an
+    :class:`InputError`.
+    """
+    from .atomic import is_stream
+
+    path = fspath(path)
+    choices = ", ".join(WRITE_FORMATS)
+    if fmt is not None and fmt not in WRITE_FORMATS.values():
+        raise InputError(f"unknown output format {fmt!r} (expected csv, skeleton or skf)")
+    ext = os.path.splitext(path)[1].lower()
+    named = WRITE_FORMATS.get(ext)
+    if named is not None:
+        if fmt is not None and fmt != named:
+            raise InputError(f"the name says {ext} but the format asked for is {fmt}", path)
+        return named
+    if fmt is not None:
+        return fmt
+    if is_stream(path):
+        return "csv"
+    raise InputError(f"cannot write {ext or 'a file without an extension'}: name the output "
+                     f"{choices} (the extension picks the format)", path)
+
+
+def write(recording: Recording, path: str | PathLike[str], fmt: str | None = None, *,
+          compress: bool = False) -> None:
+    """Write ``recording`` in the format :func:`output_format` picks (atomically).
+
+    ``csv`` is the per-camera CSV layout, ``skeleton`` the NTU format (one Kinect v2 camera),
+    ``skf`` the native recording (``compress`` deflates it).
     """
     path = fspath(path)
-    ext = os.path.splitext(path)[1].lower()
-    if ext == ".csv":
+    fmt = output_format(path, fmt)
+    if fmt == "csv":
         from .csv import write_camera_csv
 
         write_camera_csv(recording.streams(), path)
-    elif ext == ".skeleton":
+    elif fmt == "skeleton":
         from .ntu import write_ntu
 
         if len(recording.cameras) != 1:
@@ -159,9 +226,7 @@ def write(recording: Recording, path: str | PathLike[str]) -> None:
                 path,
             )
         write_ntu(recording.streams()[0], path)
-    elif ext in (".json", ".txt", ".bvh"):
-        raise InputError(f"cannot write {ext} files (write .csv, .skeleton or .skf)", path)
     else:
         from .native import write_native
 
-        write_native(recording, path)
+        write_native(recording, path, compress=compress)

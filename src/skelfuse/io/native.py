@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime
 import io
 import json
+import logging
 import os
 import struct
 import zipfile
@@ -30,10 +31,20 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import CameraStream, PoseSequence, Recording
+from ..recording import (
+    MAX_RANGE_M,
+    CameraStream,
+    PoseSequence,
+    Recording,
+    beyond_range,
+    limit_range,
+)
 from .atomic import atomic_open
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "read", "read_native", "sniff", "write_native"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "index", "read", "read_native", "sniff",
+           "write_native"]
+
+logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "skelfuse-recording"
 FORMAT_VERSION = 1
@@ -186,22 +197,218 @@ def _read(archive: zipfile.ZipFile, path: str) -> Recording:
         except (KeyError, TypeError, ValueError) as error:
             raise InputError(f"camera {k} is inconsistent: {error}", path) from None
         streams.append(stream.validate(path))
-    truth = None
-    if manifest.get("truth"):
-        arrays = {field: _array(archive, f"truth/{field}.npy", dtype, path)
-                  for field, dtype in (("timestamps", np.float64), ("positions", np.float64),
-                                       ("person_ids", np.int64))}
-        try:
-            truth = PoseSequence(skeleton=str(manifest["truth"]["skeleton"]), **arrays)
-        except InputError as error:
-            raise error.located(path) from None
-        except (KeyError, TypeError, ValueError) as error:
-            raise InputError(f"ground truth is inconsistent: {error}", path) from None
+    truth = _truth(archive, manifest, path)
     calibration = None
     if manifest.get("calibration"):
         calibration = Calibration.from_json(manifest["calibration"], path)
     return Recording.from_streams(streams, calibration=calibration, truth=truth,
                                   metadata=dict(manifest.get("metadata") or {}))
+
+
+def index(path: str, name: str | None = None, *, max_range: float = MAX_RANGE_M,
+          out_of_range: str = "error"):
+    """A native recording as a :class:`~skelfuse.io.source.RecordingSource` whose positions
+    and states are read from the file a range of frames at a time.
+
+    Each camera's timestamps and body ids are loaded; its positions and states members are
+    checked once, a range at a time (CRC, finite values, states, the range), as
+    :func:`read_native` checks them whole. A recording with deflated members cannot be read
+    in ranges and is read whole.
+    """
+    from ..calibration import Calibration
+    from .source import RecordingSource, checked_reader
+
+    path = fspath(path)
+    try:
+        archive = zipfile.ZipFile(path)
+    except OSError as error:
+        raise InputError(f"cannot read: {error.strerror}", path) from None
+    except (zipfile.BadZipFile, NotImplementedError, ValueError, EOFError):
+        raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)",
+                         path) from None
+    with archive:
+        members = [info for info in archive.infolist() if info.filename.startswith("cameras/")]
+        if any(info.compress_type != zipfile.ZIP_STORED for info in members):
+            return RecordingSource.from_recording(read_native(path))
+        try:
+            manifest = _manifest(archive, path)
+            cameras = {}
+            for k, entry in enumerate(manifest["cameras"]):
+                stream = _indexed_camera(archive, path, k, entry, max_range, out_of_range)
+                if stream.name in cameras:
+                    raise InputError(f"two cameras are both called {stream.name!r}", path)
+                cameras[stream.name] = stream
+            truth = _truth(archive, manifest, path)
+            calibration = None
+            if manifest.get("calibration"):
+                calibration = Calibration.from_json(manifest["calibration"], path)
+        except NotImplementedError as error:
+            raise InputError(f"damaged or foreign recording: {error}", path) from None
+    if name is not None:
+        if len(cameras) != 1:
+            raise InputError(f"NAME=PATH names one camera, but the file holds {len(cameras)}",
+                             path)
+        (stream,) = cameras.values()
+        old, stream.name = stream.name, name
+        cameras = {name: stream}
+        if calibration is not None and old in calibration.cameras:
+            calibration = Calibration({name: calibration.cameras[old]}, calibration.floor_normal,
+                                      calibration.floor_d, calibration.extra)
+    for stream in cameras.values():
+        stream.read = checked_reader(stream.read, stream.name, stream.skeleton,
+                                     stream.timestamps, stream.body_ids, max_range,
+                                     out_of_range, path)
+    return RecordingSource(cameras, calibration, truth,
+                           dict(manifest.get("metadata") or {}))
+
+
+#: Frames checked at a time when a native recording is indexed.
+_CHECK_FRAMES = 4096
+
+
+def _indexed_camera(archive: zipfile.ZipFile, path: str, k: int, entry: Any,
+                    max_range: float, policy: str):
+    """Camera ``k`` of an uncompressed recording as a source reading from the file."""
+    from ..skeletons import get_skeleton
+    from .source import StreamSource
+
+    if not isinstance(entry, dict):
+        raise InputError(f"damaged manifest: camera {k} is not an object", path)
+    timestamps = _array(archive, f"cameras/{k}/timestamps.npy", np.float64, path)
+    body_ids = _array(archive, f"cameras/{k}/body_ids.npy", np.int64, path)
+    try:
+        skeleton = get_skeleton(str(entry["skeleton"]))
+        name = str(entry["name"])
+    except InputError as error:
+        raise error.located(path) from None
+    except KeyError as error:
+        raise InputError(f"camera {k} is inconsistent: no {error}", path) from None
+    if timestamps.ndim != 1 or body_ids.ndim != 2 or body_ids.shape[0] != timestamps.shape[0]:
+        raise InputError(f"camera {k} is inconsistent: timestamps {timestamps.shape}, body "
+                         f"ids {body_ids.shape}", path)
+    frames, slots, joints = timestamps.shape[0], body_ids.shape[1], skeleton.n_joints
+    members = {field: _stored_member(archive, f"cameras/{k}/{field}.npy", dtype, path)
+               for field, dtype in (("positions", np.float64), ("states", np.uint8))}
+    for field, shape in (("positions", (frames, slots, joints, 3)),
+                         ("states", (frames, slots, joints))):
+        if members[field].shape != shape:
+            raise InputError(f"camera {k} is inconsistent: {field}: expected {shape}, got "
+                             f"{members[field].shape}", path)
+
+    def read(start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        return members["positions"].rows(start, stop), members["states"].rows(start, stop)
+
+    source = StreamSource(name, skeleton, timestamps, body_ids, read,
+                          str(entry.get("source_format", "unknown")),
+                          bool(entry.get("timestamps_nominal", False)),
+                          dict(entry.get("metadata") or {}))
+    # every value checked once, a range at a time, as read_native checks the whole: the
+    # timestamps whole (an empty camera is refused), then the CRCs, then the rest by range
+    CameraStream(name, skeleton, timestamps, np.zeros((frames, 0, joints, 3)),
+                 np.zeros((frames, 0, joints), np.uint8),
+                 np.zeros((frames, 0), np.int64)).validate(path)
+    for member in members.values():
+        member.check_crc()
+    dropped = 0
+    for start in range(0, frames, _CHECK_FRAMES):
+        chunk = source.frames(start, start + _CHECK_FRAMES)
+        try:
+            chunk.validate(path)
+            if policy == "error":
+                limit_range(chunk, max_range, "error", path)
+        except InputError as error:
+            frame = None if error.frame is None else error.frame + start
+            raise InputError(error.message, path, frame=frame) from None
+        dropped += int(beyond_range(chunk.positions, chunk.states, max_range).sum())
+    if dropped and policy == "drop":
+        logger.warning("%s: camera %s: left out %d joint report(s) beyond %g m of the camera",
+                       path, name, dropped, max_range)
+    return source
+
+
+class _StoredArray:
+    """An uncompressed ``.npy`` member of the recording, read a range of rows at a time."""
+
+    def __init__(self, path: str, info: zipfile.ZipInfo, data_start: int, offset: int,
+                 shape: tuple, dtype: np.dtype) -> None:
+        self.path, self.info, self.data_start, self.offset = path, info, data_start, offset
+        self.shape, self.dtype = shape, dtype
+        self.row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+
+    def rows(self, start: int, stop: int) -> np.ndarray:
+        count = max(0, stop - start)
+        out = np.empty((count, *self.shape[1:]), self.dtype)
+        with open(self.path, "rb") as f:
+            f.seek(self.offset + start * self.row_bytes)
+            if f.readinto(memoryview(out).cast("B")) != count * self.row_bytes:
+                raise InputError("damaged skelfuse recording: "
+                                 f"{self.info.filename} is truncated", self.path)
+        return out
+
+    def check_crc(self) -> None:
+        crc, left = 0, self.info.file_size
+        with open(self.path, "rb") as f:
+            f.seek(self.data_start)
+            while left:
+                block = f.read(min(left, 2**24))
+                if not block:
+                    raise InputError(f"damaged skelfuse recording: {self.info.filename} is "
+                                     "truncated", self.path)
+                crc = zlib.crc32(block, crc)
+                left -= len(block)
+        if crc != self.info.CRC:
+            raise InputError(f"damaged skelfuse recording: {self.info.filename} fails its "
+                             "CRC check", self.path)
+
+
+def _stored_member(archive: zipfile.ZipFile, member: str, dtype, path: str) -> _StoredArray:
+    """An uncompressed ``.npy`` member's shape and where its data starts in the file."""
+    try:
+        info = archive.getinfo(member)
+    except KeyError:
+        raise InputError(f"damaged skelfuse recording: {member} is missing", path) from None
+    _check_declared_size(info, path)
+    try:
+        with open(path, "rb") as f:
+            f.seek(info.header_offset)
+            local = f.read(30)
+            if len(local) != 30 or local[:4] != b"PK\x03\x04":
+                raise zipfile.BadZipFile(f"bad local header for {info.filename}")
+            name_length, extra_length = struct.unpack("<HH", local[26:30])
+            data_start = info.header_offset + 30 + name_length + extra_length
+            f.seek(data_start)
+            header = io.BytesIO(f.read(min(info.file_size, _MAX_NPY_HEADER)))
+        version = np.lib.format.read_magic(header)
+        if version == (1, 0):
+            shape, fortran, file_dtype = np.lib.format.read_array_header_1_0(header)
+        else:
+            shape, fortran, file_dtype = np.lib.format.read_array_header_2_0(header)
+    except (zipfile.BadZipFile, ValueError, EOFError, OSError) as error:
+        raise InputError(f"damaged skelfuse recording: {member}: {error}", path) from None
+    if file_dtype != dtype or fortran:
+        raise InputError(f"{member}: expected C-ordered {np.dtype(dtype)}, got {file_dtype}", path)
+    count = 1
+    for n in shape:
+        count *= n
+    if any(n < 0 for n in shape) or header.tell() + count * file_dtype.itemsize != info.file_size:
+        raise InputError(f"damaged skelfuse recording: {member} has the wrong size", path)
+    return _StoredArray(path, info, data_start, data_start + header.tell(), tuple(shape),
+                        file_dtype)
+
+
+def _truth(archive: zipfile.ZipFile, manifest: dict[str, Any], path: str
+           ) -> PoseSequence | None:
+    if not manifest.get("truth"):
+        return None
+    arrays = {field: _array(archive, f"truth/{field}.npy", dtype, path)
+              for field, dtype in (("timestamps", np.float64), ("positions", np.float64),
+                                   ("person_ids", np.int64))}
+    try:
+        return PoseSequence(skeleton=str(manifest["truth"]["skeleton"]), **arrays)
+    except InputError as error:
+        raise error.located(path) from None
+    except (KeyError, TypeError, ValueError) as error:
+        raise InputError(f"ground truth is inconsistent: {error}", path) from None
 
 
 def _manifest(archive: zipfile.ZipFile, path: str) -> dict[str, Any]:

@@ -47,7 +47,7 @@ _COLOR_V = (582.13, -1047.85, -73.06)
 def sniff(head: bytes, path: str) -> bool:
     """An integer alone on the first line, then an integer or nothing: the NTU layout."""
     try:
-        lines = head.decode("ascii").splitlines()
+        lines = head.removeprefix(b"\xef\xbb\xbf").decode("ascii").splitlines()
     except UnicodeDecodeError:
         return False
     first = [line.strip() for line in lines[:3]]
@@ -85,6 +85,7 @@ def read_ntu(path: str | PathLike[str], name: str | None = None) -> CameraStream
         raw = Path(path).read_bytes()
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
+    raw = raw.removeprefix(b"\xef\xbb\xbf")  # some editors add a UTF-8 byte-order mark
     try:
         lines = raw.decode("ascii").splitlines()
     except UnicodeDecodeError as error:

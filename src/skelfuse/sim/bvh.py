@@ -632,6 +632,7 @@ def format_bvh(motion: BvhMotion, decimals: int = 6) -> str:
 
 
 def write_bvh(motion: BvhMotion, path: str | PathLike[str], decimals: int = 6) -> None:
-    """Write ``motion`` as a BVH file (see :func:`format_bvh`)."""
-    with open(fspath(path), "w", encoding="utf-8", newline="\n") as f:
-        f.write(format_bvh(motion, decimals))
+    """Write ``motion`` as a BVH file (see :func:`format_bvh`), atomically."""
+    from ..io.atomic import atomic_write_text
+
+    atomic_write_text(fspath(path), format_bvh(motion, decimals))

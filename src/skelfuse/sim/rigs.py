@@ -85,8 +85,10 @@ def make_rig(
         try:
             seed = int(name.split(":", 1)[1])
         except ValueError:
-            raise InputError(f"random rigs are named random:SEED with an integer seed, "
-                             f"got {name!r}") from None
+            seed = -1
+        if not 0 <= seed < 2**63:
+            raise InputError(f"random rigs are named random:SEED with a whole-number seed, "
+                             f"0 or more, got {name!r}")
         rng = np.random.default_rng(seed)
         count = int(rng.integers(2, 5))
         # spread azimuths so that every camera has a neighbour within 150°: overlap for

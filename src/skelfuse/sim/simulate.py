@@ -10,6 +10,8 @@ arguments give byte-identical files.
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -22,10 +24,16 @@ from .camera import simulate_camera
 from .rigs import make_rig
 from .sensors import ErrorModel, get_sensor
 
-__all__ = ["SimulationResult", "place_motion", "simulate", "simulate_to_folder"]
+__all__ = ["MAX_PEOPLE", "SimulationResult", "place_motion", "simulate", "simulate_to_folder"]
 
 #: Second and later people stand this far to the first one's side (metres, world x) ...
 PERSON_SPACING = 1.3
+#: Where each person stands relative to the first (world x, z, metres): beside, then in a
+#: second row, within a few metres of the middle, where every camera of a rig sees them.
+PERSON_OFFSETS = ((0.0, 0.0), (PERSON_SPACING, -0.4), (-PERSON_SPACING, -0.4),
+                  (0.65, 0.8), (-0.65, 0.8), (0.0, -1.2))
+#: The most people a scene holds (what Kinect v2 and Azure Kinect track at once).
+MAX_PEOPLE = len(PERSON_OFFSETS)
 
 
 @dataclass
@@ -84,8 +92,9 @@ def simulate(
     rig:
         A rig preset or ``random:SEED`` (see :mod:`skelfuse.sim.rigs`).
     people:
-        How many people; with one clip for several people, each later person performs it
-        a third of the clip later (standing still until then), :data:`PERSON_SPACING` m aside.
+        How many people, 1 to :data:`MAX_PEOPLE`; with one clip for several people, each
+        later person performs it a third of the clip later (standing still until then),
+        placed as :data:`PERSON_OFFSETS` says.
     errors:
         Error model to use instead of the sensor preset's (e.g. ``without_errors()``).
     """
@@ -95,8 +104,9 @@ def simulate(
     if not isinstance(seed, int) or seed < 0:
         raise InputError(f"the seed must be a whole number, 0 or more, got {seed!r}")
     clips = [motion] if isinstance(motion, str | os.PathLike | MotionClip) else list(motion)
-    if people < 1:
-        raise InputError(f"people must be at least 1, got {people}")
+    if not isinstance(people, int) or not 1 <= people <= MAX_PEOPLE:
+        raise InputError(f"people must be from 1 to {MAX_PEOPLE} (what a depth camera tracks "
+                         f"at once), got {people!r}")
     clips = (clips * people)[:people]
     loaded = [clip if isinstance(clip, MotionClip) else
               load_motion(clip, skeleton=model.skeleton.name, rate=model.rate) for clip in clips]
@@ -117,7 +127,8 @@ def simulate(
         positions = np.concatenate([np.repeat(positions[:1], shift, axis=0),
                                     positions])[:frames]
         heading = np.concatenate([np.repeat(heading[:1], shift, axis=0), heading])[:frames]
-        positions = positions + np.array([PERSON_SPACING * p, 0.0, -0.4 * p])
+        dx, dz = PERSON_OFFSETS[p]
+        positions = positions + np.array([dx, 0.0, dz])
         truth[:, p] = positions
         facing[:, p] = heading
     times = np.arange(frames) / model.rate
@@ -188,32 +199,88 @@ def simulate_to_folder(
     *,
     export: str | None = None,
     people: int = 1,
+    overwrite: bool = False,
 ) -> list[str]:
-    """Simulate and write into ``output``; returns the paths written.
+    """Simulate and write into folder ``output``; returns the paths written.
 
     Writes ``recording.skf`` (cameras, true calibration, ground truth), ``calibration.json``,
     ``truth.csv`` (the output CSV layout, world frame) and, with ``export``, one file per
     camera: ``<camera>.skeleton`` (NTU layout, Kinect v2 only; dropped frames are frames
     without bodies so that frame k of every file is one instant) or ``<camera>.csv``.
-    """
-    from ..io.csv import write_camera_csv, write_fused_csv
-    from ..io.native import write_native
-    from ..io.ntu import write_ntu
 
+    ``output`` must be new or empty, unless ``overwrite`` (then it is replaced, whatever it
+    held); its parent folder must exist. The folder is built beside it and renamed into
+    place, so it never holds a mix of two runs, nor half of one after Ctrl-C.
+    """
+    output = os.fspath(output)
     if export not in (None, "skeleton", "csv"):
         raise InputError(f"unknown export {export!r} (expected skeleton or csv)")
     if export == "skeleton" and get_sensor(sensor).skeleton.name != "kinect_v2":
         raise InputError(f"--export skeleton writes NTU RGB+D files, which hold Kinect v2 "
                          f"joints; sensor {sensor!r} is not a Kinect v2")
+    parent = _check_folder(output, motion, overwrite)
     result = simulate(motion, rig, sensor, seed, people=people)
+    building = tempfile.mkdtemp(prefix=f".{os.path.basename(os.path.abspath(output))}.",
+                                suffix=".tmp", dir=parent)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(building, 0o777 & ~umask)
+        names = _write_simulation(result, building, export)
+        if os.path.isdir(output):
+            if overwrite:
+                old = tempfile.mkdtemp(prefix=f".{os.path.basename(output)}.", suffix=".old",
+                                       dir=parent)
+                os.rename(output, os.path.join(old, "folder"))
+                os.rename(building, output)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.rmdir(output)  # empty, as checked
+                os.rename(building, output)
+        else:
+            os.rename(building, output)
+    except BaseException:
+        shutil.rmtree(building, ignore_errors=True)
+        raise
+    return [os.path.join(output, name) for name in names]
+
+
+def _check_folder(output: str, motion, overwrite: bool) -> str:
+    """The parent folder of ``output``, once ``output`` may be written (see
+    :func:`simulate_to_folder`)."""
+    parent = os.path.dirname(os.path.abspath(output))
+    if not os.path.isdir(parent):
+        raise InputError(f"cannot write: folder {os.path.dirname(output) or '.'!r} does not "
+                         "exist", output)
+    if os.path.exists(output) and not os.path.isdir(output):
+        raise InputError("is a file; simulate writes a folder", output)
+    if os.path.isdir(output):
+        held = sorted(os.listdir(output))
+        if held and not overwrite:
+            raise InputError(f"is not empty (it holds {len(held)} entries, such as "
+                             f"{held[0]!r}): give a new or empty folder, or --overwrite to "
+                             "replace it and everything in it", output)
+        if held and isinstance(motion, str | os.PathLike) and os.path.exists(motion):
+            inside = os.path.commonpath([os.path.realpath(output),
+                                         os.path.realpath(motion)])
+            if inside == os.path.realpath(output):
+                raise InputError("holds the motion clip, which --overwrite would delete",
+                                 output)
+    return parent
+
+
+def _write_simulation(result: SimulationResult, folder: str, export: str | None) -> list[str]:
+    """Write a simulation's files into ``folder``; returns their names."""
+    from ..io.csv import write_camera_csv, write_fused_csv
+    from ..io.native import write_native
+    from ..io.ntu import write_ntu
+
     recording = result.recording
-    os.makedirs(output, exist_ok=True)
     written = []
 
     def out(name: str) -> str:
-        path = os.path.join(output, name)
-        written.append(path)
-        return path
+        written.append(name)
+        return os.path.join(folder, name)
 
     write_native(recording, out("recording.skf"), created=None)
     calibration = recording.calibration

@@ -1,0 +1,327 @@
+"""What offline fusion adds after the tick loop, a chunk of ticks at a time.
+
+:meth:`~skelfuse.fusion.pipeline.Fuser.chunks` runs the compiled tick loop over a recording a
+chunk of ticks at a time, its state carried from chunk to chunk, and hands each chunk to a
+:class:`PostProcess`, which turns the loop's per-tick output into the estimates ``run``
+returns and ``skelfuse fuse`` writes:
+
+- with a one-frame fixed lag, tick k's estimate is the one smoothed at tick k + 1 (the last
+  tick of a chunk waits for the next chunk);
+- ``--smooth`` runs the Rauch–Tung–Striebel smoother backwards over windows of
+  :data:`SMOOTH_WINDOW` ticks, each reaching :data:`SMOOTH_LOOKAHEAD` ticks past what it
+  emits, then constrains bone lengths to each person's median over the window;
+- the ``holt`` and ``one-euro`` baselines smooth each person's unfiltered estimates.
+
+Chunks are :class:`FusedChunk` objects in the tick loop's slot layout; :class:`PoseCollector`
+gathers them into a :class:`~skelfuse.recording.PoseSequence` with one column per person in
+order of first appearance, the layout :func:`~skelfuse.io.csv.FusedCsvWriter` also writes.
+Recordings shorter than a smoothing window give exactly what one pass over all ticks gives;
+without ``--smooth``, recordings of any length do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..recording import PoseSequence
+from ..skeletons import SkeletonDefinition
+from .config import FusionConfig
+
+__all__ = ["SMOOTH_LOOKAHEAD", "SMOOTH_WINDOW", "FusedChunk", "PersonOrder", "PoseCollector",
+           "PostProcess"]
+
+#: Ticks the RTS smoother emits per window (a minute at 30 Hz): a recording up to this plus
+#: the look-ahead is smoothed in one pass, exactly as a whole.
+SMOOTH_WINDOW = 1800
+#: Ticks past the end of what it emits that each window reaches: the smoother's gain decays
+#: within a few frames, so 10 s leaves the emitted estimates as a whole pass would have them.
+SMOOTH_LOOKAHEAD = 300
+
+
+@dataclass
+class FusedChunk:
+    """Fused estimates of consecutive ticks, in the tick loop's person slots.
+
+    Attributes
+    ----------
+    times:
+        ``(K,)`` seconds, world clock.
+    positions:
+        ``(K, S, J, 3)`` metres, world frame; NaN where a joint or slot has no estimate.
+    ids:
+        ``(K, S)`` int64 person id in each slot, -1 where none.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    ids: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.times.shape[0])
+
+
+class PersonOrder:
+    """Each person's rank in order of first appearance (ticks in order, slots in order
+    within a tick): the column order of the fused output."""
+
+    def __init__(self) -> None:
+        self.rank: dict[int, int] = {}
+
+    def update(self, ids: np.ndarray) -> None:
+        for person in ids[ids >= 0].tolist():
+            if person not in self.rank:
+                self.rank[person] = len(self.rank)
+
+
+class PoseCollector:
+    """Gathers chunks into one :class:`PoseSequence` (one column per person)."""
+
+    def __init__(self, skeleton: SkeletonDefinition) -> None:
+        self.skeleton = skeleton
+        self.chunks: list[FusedChunk] = []
+        self.order = PersonOrder()
+
+    def add(self, chunk: FusedChunk) -> None:
+        self.order.update(chunk.ids)
+        self.chunks.append(chunk)
+
+    def sequence(self) -> PoseSequence:
+        ranks = self.order.rank
+        ticks = sum(len(c) for c in self.chunks)
+        positions = np.full((ticks, len(ranks), self.skeleton.n_joints, 3), np.nan)
+        start = 0
+        for chunk in self.chunks:
+            k, s = np.nonzero(chunk.ids >= 0)
+            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
+            positions[start + k, columns] = chunk.positions[k, s]
+            start += len(chunk)
+        times = (np.concatenate([c.times for c in self.chunks]) if self.chunks
+                 else np.zeros(0))
+        return PoseSequence(times, positions, np.array(list(ranks), np.int64), self.skeleton)
+
+
+class PostProcess:
+    """Turns the tick loop's chunks into final estimates (see the module docstring)."""
+
+    def __init__(self, config: FusionConfig, skeleton: SkeletonDefinition) -> None:
+        self.config = config
+        self.skeleton = skeleton
+        kind = config.filter.kind
+        self.smooth = config.filter.smooth and kind == "kalman"
+        self.lag = bool(config.filter.fixed_lag) and not self.smooth
+        self.baseline = _PersonSmoother(kind) if kind in ("holt", "one-euro") else None
+        self._held: FusedChunk | None = None  # the last tick, waiting for its lagged estimate
+        self._window: list = []  # RTS: (chunk, stored) not yet emitted
+
+    def push(self, times, out, out_ids, lagged, lagged_ids, stored) -> Iterator[FusedChunk]:
+        """One chunk of the tick loop's output; yields the chunks now final."""
+        if self.smooth:
+            yield from self._smooth(FusedChunk(times, out, out_ids), stored, final=False)
+            return
+        if not self.lag:
+            yield self._finish(FusedChunk(times, out, out_ids))
+            return
+        # tick k's estimate is the one smoothed at tick k + 1, where the slot holds the same
+        # person; the last tick waits for the next chunk's first
+        positions = out.copy()
+        positions[:-1] = lagged[1:]
+        same = lagged_ids[1:] == out_ids[:-1]
+        positions[:-1][~same] = out[:-1][~same]
+        current = FusedChunk(times, positions, out_ids)
+        if self._held is not None:
+            held = self._held
+            keep = lagged_ids[0] == held.ids[0]
+            held.positions[0][keep] = lagged[0][keep]
+            yield self._finish(held)
+        self._held = FusedChunk(times[-1:], out[-1:].copy(), out_ids[-1:])
+        if len(current) > 1:
+            yield self._finish(FusedChunk(times[:-1], positions[:-1], out_ids[:-1]))
+
+    def flush(self) -> Iterator[FusedChunk]:
+        """What is still waiting once the last chunk is in."""
+        if self.smooth and self._window:
+            yield from self._smooth(None, None, final=True)
+        if self._held is not None:
+            held, self._held = self._held, None
+            yield self._finish(held)
+
+    def _finish(self, chunk: FusedChunk) -> FusedChunk:
+        if self.baseline is not None:
+            chunk.positions = self.baseline.step(chunk)
+        return chunk
+
+    def _smooth(self, chunk: FusedChunk | None, stored, final: bool) -> Iterator[FusedChunk]:
+        """RTS over the window of ticks waiting; emits all but the look-ahead once the window
+        is full (or everything, at the end). The filter's states are kept for the slots
+        that hold someone only: a window of a minute of one person is some 35 MB."""
+        if chunk is not None:
+            used = np.flatnonzero((chunk.ids >= 0).any(axis=0))
+            self._window.append((chunk, {k: v[:, used] for k, v in stored.items()}, used))
+        waiting = sum(len(c) for c, _, _ in self._window)
+        if not self._window or (not final and waiting <= SMOOTH_WINDOW + SMOOTH_LOOKAHEAD):
+            return
+        slots = np.unique(np.concatenate([used for _, _, used in self._window]))
+        times = np.concatenate([c.times for c, _, _ in self._window])
+        out = np.concatenate([c.positions[:, slots] for c, _, _ in self._window])
+        ids = np.concatenate([c.ids[:, slots] for c, _, _ in self._window])
+        kept = {}
+        for key, value in self._window[0][1].items():
+            full = np.zeros((waiting, slots.size, *value.shape[2:]))
+            start = 0
+            for c, part, used in self._window:
+                full[start:start + len(c), np.searchsorted(slots, used)] = part[key]
+                start += len(c)
+            kept[key] = full
+        smoothed = rts_smooth(out, ids, kept, self.config.filter.motion == "zero-velocity")
+        emit = waiting if final else waiting - SMOOTH_LOOKAHEAD
+        result = smoothed[:emit]
+        if self.config.constraints.enabled:
+            result = constrain_sequence(result, ids[:emit], self.skeleton,
+                                        self.config.constraints)
+        template = self._window[0][0]
+        positions = np.full((emit, *template.positions.shape[1:]), np.nan)
+        positions[:, slots] = result
+        all_ids = np.full((emit, template.ids.shape[1]), -1, np.int64)
+        all_ids[:, slots] = ids[:emit]
+        # the look-ahead ticks wait, unsmoothed, for the next window
+        self._window = []
+        if not final:
+            rest = slice(emit, None)
+            tail = FusedChunk(times[rest], np.full((waiting - emit,
+                                                    *template.positions.shape[1:]), np.nan),
+                              np.full((waiting - emit, template.ids.shape[1]), -1, np.int64))
+            tail.positions[:, slots] = out[rest]
+            tail.ids[:, slots] = ids[rest]
+            self._window = [(tail, {key: value[rest] for key, value in kept.items()}, slots)]
+        yield FusedChunk(times[:emit], positions, all_ids)
+
+
+class _PersonSmoother:
+    """A baseline smoother (Holt, One Euro) over every person seen so far, each person's
+    joints stepped every tick from the person's first tick (NaN while absent), as
+    :func:`~skelfuse.fusion.smoothers.smooth_pose_sequence` steps one column per person."""
+
+    def __init__(self, kind: str) -> None:
+        from .smoothers import (
+            HOLT_PRESETS,
+            OneEuroParameters,
+            holt_initial_state,
+            holt_step,
+            one_euro_initial_state,
+            one_euro_step,
+        )
+
+        self.kind = kind
+        self.order = PersonOrder()
+        if kind == "holt":
+            params = HOLT_PRESETS["default"]
+            self._initial = holt_initial_state
+            self._step = lambda state, frame, time: holt_step(state, frame, params)
+        else:
+            params = OneEuroParameters()
+            self._initial = one_euro_initial_state
+            self._step = lambda state, frame, time: one_euro_step(state, frame, time, params)
+        self.state = None
+
+    def _grow(self, joints: int) -> None:
+        count = len(self.order.rank)
+        if self.state is None:
+            self.state = self._initial((count, joints))
+            return
+        have = self.state[0].shape[0]
+        if count == have:
+            return
+        extra = self._initial((count - have, joints))
+        self.state = type(self.state)(*(
+            np.concatenate([old, new]) if isinstance(old, np.ndarray) else old
+            for old, new in zip(self.state, extra, strict=True)))
+
+    def step(self, chunk: FusedChunk) -> np.ndarray:
+        joints = chunk.positions.shape[2]
+        out = np.full_like(chunk.positions, np.nan)
+        for k in range(len(chunk)):
+            self.order.update(chunk.ids[k])
+            self._grow(joints)
+            slots = np.flatnonzero(chunk.ids[k] >= 0)
+            rows = np.array([self.order.rank[int(i)] for i in chunk.ids[k, slots]], np.intp)
+            frame = np.full((len(self.order.rank), joints, 3), np.nan)
+            frame[rows] = chunk.positions[k, slots]
+            self.state, smoothed = self._step(self.state, frame, float(chunk.times[k]))
+            out[k, slots] = smoothed[rows]
+        return out
+
+
+def constrain_sequence(positions: np.ndarray, ids: np.ndarray, skeleton: SkeletonDefinition,
+                       constraints) -> np.ndarray:
+    """Bone constraints on smoothed estimates ``(K, S, J, 3)`` in slots holding person
+    ``ids`` ``(K, S)``: each person's bone lengths are the median over these ticks, and every
+    frame goes through the kernel's own correction
+    (:func:`~skelfuse.fusion.bones.constrain_bones`) with both ends of a bone weighted
+    equally."""
+    from .bones import constrain_bones
+
+    out = positions.copy()
+    bones = skeleton.bones.astype(np.int64)
+    equal = np.broadcast_to(np.eye(6), (skeleton.n_joints, 6, 6))
+    ok = np.isfinite(out).all(axis=-1)
+    for person in np.unique(ids[ids >= 0]):
+        k, s = np.nonzero(ids == person)
+        lengths = np.linalg.norm(out[k, s][:, bones[:, 1]] - out[k, s][:, bones[:, 0]],
+                                 axis=-1)
+        with np.errstate(all="ignore"), _no_warnings():
+            learned = np.nan_to_num(np.nanmedian(lengths, axis=0))  # 0: not learned
+        for tick, slot in zip(k.tolist(), s.tolist(), strict=True):
+            constrain_bones(out[tick, slot], equal, ok[tick, slot], learned, bones,
+                            constraints.tolerance, constraints.stiffness, constraints.sweeps)
+    return out
+
+
+class _no_warnings:
+    def __enter__(self):
+        import warnings
+
+        self._context = warnings.catch_warnings()
+        self._context.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: not learned
+
+    def __exit__(self, *exc):
+        return self._context.__exit__(*exc)
+
+
+def rts_smooth(out, out_ids, stored, zero_velocity: bool) -> np.ndarray:
+    """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time.
+
+    ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with ``C = P_f[k] Fᵀ P_p[k+1]⁻¹``, per
+    joint, where the same person holds the slot in both ticks and the joint is estimated.
+    ``out`` ``(K, S, J, 3)`` metres, ``out_ids`` ``(K, S)``; ``stored`` the filter's states
+    (``xs_f``, ``ps_f``, ``xs_p``, ``ps_p``, ``dts``) of the same ticks. The last tick is
+    taken as final (the smoother starts from it).
+    """
+    xs_f, ps_f, xs_p, ps_p, dts = (stored[k] for k in ("xs_f", "ps_f", "xs_p", "ps_p", "dts"))
+    ticks = out.shape[0]
+    smoothed = xs_f.copy()
+    p_s = ps_f.copy()
+    eye = np.eye(6)
+    for k in range(ticks - 2, -1, -1):
+        same = (out_ids[k] == out_ids[k + 1]) & (out_ids[k] >= 0)
+        valid = same[:, None] & np.isfinite(out[k, :, :, 0]) & np.isfinite(out[k + 1, :, :, 0])
+        if not valid.any():
+            continue
+        dt = dts[k + 1][:, None, None, None]
+        f = np.broadcast_to(eye, (*valid.shape, 6, 6)).copy()
+        if zero_velocity:
+            f[..., 3:, 3:] = 0.0
+        else:
+            f[..., 0, 3] = f[..., 1, 4] = f[..., 2, 5] = dt[..., 0, 0]
+        gain = ps_f[k] @ np.swapaxes(f, -1, -2) @ np.linalg.pinv(ps_p[k + 1])
+        new_x = xs_f[k] + (gain @ (smoothed[k + 1] - xs_p[k + 1])[..., None])[..., 0]
+        new_p = ps_f[k] + gain @ (p_s[k + 1] - ps_p[k + 1]) @ np.swapaxes(gain, -1, -2)
+        smoothed[k] = np.where(valid[..., None], new_x, smoothed[k])
+        p_s[k] = np.where(valid[..., None, None], new_p, p_s[k])
+    result = out.copy()
+    finite = np.isfinite(out[..., 0])
+    result[finite] = smoothed[..., :3][finite]
+    return result
