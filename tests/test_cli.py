@@ -201,7 +201,7 @@ def test_fuse_errors_are_one_line(simulated, tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
     result = _run("fuse", *inputs, "-o", str(tmp_path / "x.csv"), "--filter", "particle",
                   "--grid", "-0.01")
-    assert result.returncode == 2 and "--grid: must be a number from 0 to 1" in result.stderr
+    assert result.returncode == 2 and "--grid: must be a number from 0 to 0.05" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
 
 

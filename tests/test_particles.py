@@ -278,7 +278,7 @@ def test_the_command_line_runs_the_particle_filter_and_refuses_stray_flags(tmp_p
     assert "--grid is a particle filter setting" in capsys.readouterr().err
     assert main(["fuse", str(out / "recording.skf"), "-o", str(fused), "--filter", "particle",
                  "--particles", "-5"]) == 2
-    assert "--particles: must be a whole number from 1 to 1,000,000, got -5" in \
+    assert "--particles: must be a whole number from 16 to 1,000,000, got -5" in \
         capsys.readouterr().err
 
 

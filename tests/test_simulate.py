@@ -153,3 +153,26 @@ def test_simulate_and_eval_run_on_every_clip(tmp_path, clip):
     best = next(line for line in table.splitlines() if line.startswith("best camera"))
     mpjpe = float(best.split(")")[1].split()[0])
     assert 10 < mpjpe < 250  # a Kinect's error: centimetres, not metres, not zero
+
+
+@pytest.mark.parametrize("rig", ["front-3", "around-4"])
+def test_six_people_stand_where_the_cameras_see_every_one(rig):
+    """At most six people (what the trackers follow), placed in two rows around the first:
+    on a rig of several cameras, some camera tracks each of them nearly all the time."""
+    recording = simulate("cmu_131_01", rig, "kinect2", 0, people=6).recording
+    truth = recording.truth
+    seen = np.zeros((truth.timestamps.size, 6), bool)
+    for stream in recording.streams():
+        camera = recording.calibration.camera(stream.name)
+        world = camera.to_world(stream.positions[:, :, 0])  # (T, B, 3) pelvis
+        tick = np.clip(np.searchsorted(truth.timestamps,
+                                       stream.timestamps + camera.time_offset - 0.005),
+                       0, truth.timestamps.size - 1)
+        for b in range(stream.n_bodies):
+            distance = np.linalg.norm(world[:, b, None] - truth.positions[tick, :, 0], axis=-1)
+            who = np.argmin(np.nan_to_num(distance, nan=1e9), axis=1)
+            close = (stream.states[:, b, 0] > 0) & (distance[np.arange(len(who)), who] < 0.3)
+            seen[tick[close], who[close]] = True
+    assert seen.mean(axis=0).min() >= 0.9, seen.mean(axis=0)
+    with pytest.raises(InputError, match="people must be from 1 to 6"):
+        simulate("cmu_131_01", rig, "kinect2", 0, people=7)

@@ -39,6 +39,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with usage errors as one line on stderr (exit status 2)."""
 
     def error(self, message: str):
+        message = message.removeprefix("argument ")  # "--seed: must be ...", as elsewhere
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
@@ -491,7 +492,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help, --version, or a usage error already printed
+        return stop.code if isinstance(stop.code, int) else EXIT_BAD_INPUT
     if args.command is None:
         parser.print_help()
         return EXIT_BAD_INPUT

@@ -199,8 +199,10 @@ class CameraStream:
 
     @property
     def has_positions(self) -> bool:
-        """False for a stream that carries only orientations."""
-        return bool(np.isfinite(self.positions).any()) or self.n_frames == 0
+        """False for a stream that carries only orientations (a camera that saw nobody
+        still has positions, none of them known)."""
+        return (self.orientations is None or bool(np.isfinite(self.positions).any())
+                or self.n_frames == 0)
 
     # ----- checks -----------------------------------------------------------------------
     def validate(self, path: str | None = None) -> CameraStream:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from os import PathLike, fspath
 from types import MappingProxyType
 from typing import Any
@@ -20,6 +20,8 @@ from ..skeletons import JOINT_GROUPS
 from ..skeletons import group_values as _groups
 
 __all__ = [
+    "BOUNDS",
+    "CHOICES",
     "FILTERS",
     "MOTION_MODELS",
     "RULES",
@@ -46,7 +48,9 @@ ESTIMATORS = ("mean", "mode")
 MOTION_MODELS = ("constant-velocity", "zero-velocity")
 #: Most people followed at once: eight cameras of six bodies each, and some to spare.
 MAX_PEOPLE = 64
-#: Most particles per joint (a million already takes about a second a frame here).
+#: Fewest and most particles per joint (fewer than 16 is not a cloud; a million already
+#: takes about a second a frame here).
+MIN_PARTICLES = 16
 MAX_PARTICLES = 1_000_000
 
 
@@ -91,16 +95,7 @@ class FilterConfig:
     smooth: bool = False
 
     def __post_init__(self) -> None:
-        _choice("filter.kind", self.kind, FILTERS)
-        _choice("filter.motion", self.motion, MOTION_MODELS)
-        _number("filter.process_noise", self.process_noise, 1e-6, 1e3)
-        _number("filter.zero_velocity_noise", self.zero_velocity_noise, 1e-6, 1e3)
-        _number("filter.max_prediction", self.max_prediction, 1e-3, 60.0)
-        _number("filter.max_uncertainty", self.max_uncertainty, 1e-3, 10.0)
-        if self.fixed_lag not in (0, 1) or isinstance(self.fixed_lag, bool):
-            raise InputError(f"filter.fixed_lag must be 0 or 1 frame, got {self.fixed_lag!r}")
-        _flag("filter.smooth", self.smooth)
-        _group_values("filter.group_process_noise", self.group_process_noise, 1e-6, 1e4)
+        _check(self, "filter")
 
 
 @dataclass(frozen=True)
@@ -141,16 +136,7 @@ class ParticleConfig:
     threads: int = 0
 
     def __post_init__(self) -> None:
-        _number("particles.count", self.count, 1, MAX_PARTICLES, whole=True)
-        _choice("particles.resampler", self.resampler, RESAMPLERS)
-        _choice("particles.estimator", self.estimator, ESTIMATORS)
-        _number("particles.ess_threshold", self.ess_threshold, 0.0, 1.0)
-        _number("particles.rescue_ess", self.rescue_ess, 0.0, 1.0)
-        _number("particles.grid", self.grid, 0.0, 1.0)
-        _number("particles.histogram_bin", self.histogram_bin, 1e-4, 1.0)
-        _number("particles.outlier_gate", self.outlier_gate, 0.0, 1e9)
-        _number("particles.seed", self.seed, 0, 2**63 - 1, whole=True)
-        _number("particles.threads", self.threads, 0, 1024, whole=True)
+        _check(self, "particles")
 
 
 @dataclass(frozen=True)
@@ -199,13 +185,7 @@ class ObservationConfig:
     body_radius: float = 1.5
 
     def __post_init__(self) -> None:
-        for name, low, high in (("tracked_sigma", 1e-4, 1.0), ("reference_depth", 0.1, 20.0),
-                                ("depth_exponent", 0.0, 4.0), ("ray_factor", 0.1, 100.0),
-                                ("inferred_factor", 1e-2, 1e3), ("score_gain", 0.0, 1e3),
-                                ("angle_gain", 0.0, 1e3), ("offset_time", 0.0, 3600.0),
-                                ("offset_limit", 1e-4, 10.0), ("body_radius", 0.3, 20.0)):
-            _number(f"observation.{name}", getattr(self, name), low, high)
-        _group_values("observation.group_scale", self.group_scale, 1e-3, 1e3)
+        _check(self, "observation")
 
 
 @dataclass(frozen=True)
@@ -229,10 +209,7 @@ class RuleConfig:
     other_weight: float = 0.2
 
     def __post_init__(self) -> None:
-        _choice("rule.rule", self.rule, RULES)
-        _flag("rule.soft_inferred", self.soft_inferred)
-        _number("rule.best_weight", self.best_weight, 1e-6, 1e6)
-        _number("rule.other_weight", self.other_weight, 0.0, 1e6)
+        _check(self, "rule")
 
 
 @dataclass(frozen=True)
@@ -268,13 +245,7 @@ class OutlierConfig:
     reacquire_frames: int = 2
 
     def __post_init__(self) -> None:
-        _flag("outliers.enabled", self.enabled)
-        _flag("outliers.relative", self.relative)
-        _number("outliers.gate", self.gate, 1e-3, 1e9)
-        _number("outliers.soft_gate", self.soft_gate, 1e-3, 1e9)
-        _group_values("outliers.group_gate", self.group_gate, 1e-3, 1e3)
-        _number("outliers.force_after", self.force_after, 1, 10_000, whole=True)
-        _number("outliers.reacquire_frames", self.reacquire_frames, 1, 1000, whole=True)
+        _check(self, "outliers")
 
 
 @dataclass(frozen=True)
@@ -297,10 +268,7 @@ class LabelConfig:
     mirror: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        _flag("labels.auto", self.auto)
-        _number("labels.margin", self.margin, 0.0, 10.0)
-        _number("labels.frames", self.frames, 1, 10_000, whole=True)
-        _number("labels.flip_after", self.flip_after, 1, 10_000, whole=True)
+        _check(self, "labels")
         object.__setattr__(self, "mirror", tuple(self.mirror))
 
 
@@ -326,12 +294,7 @@ class ConstraintConfig:
     sweeps: int = 3
 
     def __post_init__(self) -> None:
-        _flag("constraints.enabled", self.enabled)
-        _number("constraints.tolerance", self.tolerance, 1e-4, 10.0)
-        _number("constraints.stiffness", self.stiffness, 0.0, 1.0)
-        _number("constraints.min_samples", self.min_samples, 1, 1_000_000, whole=True)
-        _number("constraints.update_every", self.update_every, 1, 1_000_000, whole=True)
-        _number("constraints.sweeps", self.sweeps, 0, 100, whole=True)
+        _check(self, "constraints")
 
 
 @dataclass(frozen=True)
@@ -347,9 +310,7 @@ class AssociationConfig:
     timeout: float = 1.0
 
     def __post_init__(self) -> None:
-        _number("association.max_people", self.max_people, 1, MAX_PEOPLE, whole=True)
-        _number("association.gate", self.gate, 0.01, 100.0)
-        _number("association.timeout", self.timeout, 1e-3, 3600.0)
+        _check(self, "association")
 
 
 @dataclass(frozen=True)
@@ -385,6 +346,79 @@ class FusionConfig:
 def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise InputError(f"{name} is {value!r}; expected one of {', '.join(choices)}")
+
+
+#: The range every number of the configuration must lie in (integer bounds: a whole
+#: number). Outside it a value makes no sense or breaks the filter: a process noise of
+#: 1e200 overflows the covariances and leaves every joint unestimated.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "filter.process_noise": (1e-3, 100.0),
+    "filter.group_process_noise": (1e-3, 1000.0),
+    "filter.zero_velocity_noise": (1e-4, 10.0),
+    "filter.max_prediction": (0.01, 5.0),
+    "filter.max_uncertainty": (0.01, 1.0),
+    "filter.fixed_lag": (0, 1),
+    "particles.count": (MIN_PARTICLES, MAX_PARTICLES),
+    "particles.ess_threshold": (0.0, 1.0),
+    "particles.rescue_ess": (0.0, 1.0),
+    "particles.grid": (0.0, 0.05),
+    "particles.histogram_bin": (1e-3, 0.1),
+    "particles.outlier_gate": (0.0, 1e6),
+    "particles.seed": (0, 2**63 - 1),
+    "particles.threads": (0, 1024),
+    "observation.tracked_sigma": (1e-3, 0.5),
+    "observation.reference_depth": (0.5, 10.0),
+    "observation.depth_exponent": (0.0, 3.0),
+    "observation.ray_factor": (1.0, 10.0),
+    "observation.inferred_factor": (1.0, 100.0),
+    "observation.score_gain": (0.0, 100.0),
+    "observation.angle_gain": (0.0, 100.0),
+    "observation.group_scale": (0.01, 100.0),
+    "observation.offset_time": (0.0, 60.0),
+    "observation.offset_limit": (1e-3, 1.0),
+    "observation.body_radius": (0.5, 5.0),
+    "rule.best_weight": (1e-3, 1000.0),
+    "rule.other_weight": (0.0, 1000.0),
+    "outliers.gate": (0.1, 1e6),
+    "outliers.group_gate": (0.01, 100.0),
+    "outliers.soft_gate": (0.01, 1e6),
+    "outliers.force_after": (1, 300),
+    "outliers.reacquire_frames": (1, 30),
+    "labels.margin": (0.0, 1.0),
+    "labels.frames": (1, 300),
+    "labels.flip_after": (1, 1000),
+    "constraints.tolerance": (1e-3, 1.0),
+    "constraints.stiffness": (0.0, 1.0),
+    "constraints.min_samples": (1, 100_000),
+    "constraints.update_every": (1, 100_000),
+    "constraints.sweeps": (0, 20),
+    "association.max_people": (1, MAX_PEOPLE),
+    "association.gate": (0.05, 5.0),
+    "association.timeout": (0.01, 60.0),
+}
+#: The names a text field may take.
+CHOICES: dict[str, tuple[str, ...]] = {
+    "filter.kind": FILTERS, "filter.motion": MOTION_MODELS, "particles.resampler": RESAMPLERS,
+    "particles.estimator": ESTIMATORS, "rule.rule": RULES,
+}
+
+
+def _check(table: Any, name: str) -> None:
+    """Check every field of a table against :data:`BOUNDS` and :data:`CHOICES` by the type
+    of its default: booleans, whole numbers, numbers, names, joint-group tables."""
+    for f in fields(table):
+        key, value, default = f"{name}.{f.name}", getattr(table, f.name), f.default
+        if f.default is MISSING:
+            default = f.default_factory()
+        if isinstance(default, bool):
+            _flag(key, value)
+        elif isinstance(default, MappingProxyType):
+            _group_values(key, value, *BOUNDS[key])
+        elif isinstance(default, int | float):
+            low, high = BOUNDS[key]
+            _number(key, value, low, high, whole=isinstance(low, int))
+        elif isinstance(default, str):
+            _choice(key, value, CHOICES[key])
 
 
 def _number(name: str, value: Any, low: float, high: float, *, whole: bool = False) -> None:

@@ -546,8 +546,19 @@ def fuse_ticks(
                             pshare[j] = share
                             pold[j] = x_old
                         else:
-                            for a in range(6):
-                                x[p, j, a] = x_old[a] + share * (x[p, j, a] - x_old[a])
+                            for a in range(3):
+                                moved = x[p, j, a] - x_old[a]
+                                x[p, j, a] = x_old[a] + share * moved
+                                if restart:
+                                    # a restart starts afresh: its velocity stays zero (the
+                                    # old one was wrong), and its covariance covers the part
+                                    # of the move not yet taken; else the next update reads
+                                    # that part as a surprise, swings the velocity, and with
+                                    # precise reports the gate lets the joint run away
+                                    pc[p, j, a, a] += ((1.0 - share) * moved) ** 2
+                                else:
+                                    x[p, j, 3 + a] = x_old[3 + a] + share * (
+                                        x[p, j, 3 + a] - x_old[3 + a])
                         ramp[p, j] -= 1
                 last_obs[p, j] = t
                 if any_tracked and (tracked_kept or restart):

@@ -33,6 +33,7 @@ __all__ = [
     "CameraFrame",
     "Observations",
     "RawFrames",
+    "drop_impossible",
     "frames_for_ticks",
     "frames_from_frameset",
     "frames_from_recording",
@@ -276,6 +277,22 @@ def _glitches(positions: np.ndarray, seen: np.ndarray, radius: float) -> np.ndar
     return seen & ~(distance <= radius)
 
 
+def drop_impossible(positions: np.ndarray, radius: float) -> None:
+    """Set to NaN, in place, the joints of fused skeletons ``(..., J, 3)`` (metres) that lie
+    further than ``radius`` from the median of their skeleton's joints: no person has such a
+    joint, so it is a filter that lost its way (under extreme settings), never an estimate
+    to report. Normal output never has one."""
+    finite = np.isfinite(positions).all(axis=-1)
+    positions[_glitches(positions, finite, radius)] = np.nan
+
+
+#: No depth camera reports a joint to better than this (σ per axis, metres). Below it the
+#: filter takes each report's noise for motion, its velocities grow to metres per second,
+#: the gate then refuses the reports and the estimate runs away: whatever the noise model's
+#: settings multiply to, σ is never smaller.
+MIN_SIGMA = 0.005
+
+
 def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.ndarray,
             depth: np.ndarray, scores: np.ndarray) -> np.ndarray:
     """``(K, C, B, J)`` σ across the ray (metres), all factors but the facing angle."""
@@ -284,4 +301,4 @@ def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.n
     sigma = model.tracked_sigma * group * (z / model.reference_depth) ** model.depth_exponent
     sigma = sigma * np.where(states == STATE_INFERRED, model.inferred_factor, 1.0)
     sigma = sigma * (1.0 + model.score_gain * (1.0 - scores))[..., None]
-    return sigma
+    return np.maximum(sigma, MIN_SIGMA)

@@ -29,6 +29,7 @@ import numpy as np
 from ..recording import PoseSequence
 from ..skeletons import SkeletonDefinition
 from .config import FusionConfig
+from .observe import drop_impossible
 
 __all__ = ["SMOOTH_LOOKAHEAD", "SMOOTH_WINDOW", "FusedChunk", "PersonOrder", "PoseCollector",
            "PostProcess"]
@@ -176,6 +177,7 @@ class PostProcess:
                 start += len(c)
             kept[key] = full
         smoothed = rts_smooth(out, ids, kept, self.config.filter.motion == "zero-velocity")
+        drop_impossible(smoothed, self.config.observation.body_radius)
         emit = waiting if final else waiting - SMOOTH_LOOKAHEAD
         result = smoothed[:emit]
         if self.config.constraints.enabled:

@@ -25,6 +25,7 @@ from .config import FusionConfig
 from .observe import (
     CameraFrame,
     Observations,
+    drop_impossible,
     frames_for_ticks,
     frames_from_frameset,
     fused_skeleton,
@@ -280,6 +281,8 @@ class Fuser:
             out=out, out_ids=out_ids, lagged=lagged, lagged_ids=lagged_ids, store=store,
             **stored,
         )
+        for estimate in (out, lagged):
+            drop_impossible(estimate, self.config.observation.body_radius)
         return out, out_ids, lagged, lagged_ids, stored
 
 

@@ -27,7 +27,7 @@ __all__ = ["STREAM_BYTES", "RecordingSource", "StreamSource", "open_recording"]
 
 #: Files at least this large are indexed and read a range of frames at a time (where their
 #: format allows); smaller ones are read whole.
-STREAM_BYTES = 32 * 2**20
+STREAM_BYTES = 8 * 2**20
 
 #: ``read(start, stop)`` -> positions ``(n, B, J, 3)`` metres and states ``(n, B, J)`` uint8
 #: of frames ``start`` to ``stop`` (exclusive), in the source's body slots.
