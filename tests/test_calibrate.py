@@ -13,9 +13,11 @@ import pytest
 
 from conftest import SHARED_DATA, make_stream, shared
 from skelfuse.calibrate import calibrate, kabsch_calibration
+from skelfuse.calibration import read_calibration
 from skelfuse.errors import InputError
 from skelfuse.geometry import invert, rotation_angle_deg
 from skelfuse.io import read_recording
+from skelfuse.io.native import write_native
 from skelfuse.recording import CameraStream, Recording
 from skelfuse.sim.chain import chain_motion
 from skelfuse.sim.simulate import simulate
@@ -312,3 +314,43 @@ def test_eight_cameras_calibrate_from_the_body_and_fuse_as_with_their_true_poses
     own = PoseSequence(own.timestamps + shift, own.positions, own.person_ids, own.skeleton)
     assert rigid_mpjpe_mm(own, truth) <= 1.15 * rigid_mpjpe_mm(fuse_recording(recording),
                                                                truth) + 2.0
+
+
+def test_calibrate_names_cameras_as_fuse_does(tmp_path, capsys):
+    """A CSV names its camera itself: calibrate and fuse must both use that name, or the
+    calibration they exchange does not fit (it once named them after the file stems)."""
+    from skelfuse.cli import main
+    from skelfuse.io.csv import write_camera_csv
+
+    recording = simulate(chain_motion(_walks(), 40.0, seed=2), "thesis-90", "kinect2",
+                         2).recording
+    files = []
+    for k, stream in enumerate(recording.streams()):
+        path = tmp_path / f"file{k}.csv"  # the file's stem is not the camera's name
+        write_camera_csv([stream], path)
+        files.append(str(path))
+    calib = tmp_path / "c.json"
+    assert main(["calibrate", *files, "-o", str(calib)]) == 0
+    assert set(json.loads(calib.read_text())["cameras"]) == {"cam1", "cam2"}
+    assert main(["fuse", *files, "--calibration", str(calib), "-o",
+                 str(tmp_path / "f.csv")]) == 0
+    assert "fused 2 cameras" in capsys.readouterr().out
+
+
+def test_calibrate_takes_multi_camera_files(tmp_path, capsys):
+    """A native recording and a CSV of several cameras calibrate as fuse reads them."""
+    from skelfuse.cli import main
+    from skelfuse.io.csv import write_camera_csv
+
+    recording = simulate(chain_motion(_walks(), 40.0, seed=4), "front-3", "kinect2",
+                         4).recording
+    write_native(recording, tmp_path / "rig.skf")
+    write_camera_csv(recording.streams(), tmp_path / "rig.csv")
+    for name in ("rig.skf", "rig.csv"):
+        calib = tmp_path / f"{name}.json"
+        assert main(["calibrate", str(tmp_path / name), "-o", str(calib)]) == 0
+        cal = read_calibration(calib)
+        assert list(cal.cameras) == ["cam1", "cam2", "cam3"]
+        rotation, translation, _ = _errors(cal, recording.calibration, recording.camera_names)
+        assert rotation <= 0.6 and translation <= 4.0
+    assert "calibrated 3 cameras" in capsys.readouterr().out

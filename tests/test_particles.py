@@ -270,8 +270,7 @@ def test_the_command_line_runs_the_particle_filter_and_refuses_stray_flags(tmp_p
     assert main(["fuse", str(out / "recording.skf"), "-o", str(fused), "--filter", "particle",
                  "--particles", "800", "--resampler", "stratified", "--seed", "4",
                  "--particle-gate", "25"]) == 0
-    err = capsys.readouterr().err
-    assert "particle filter kernels" in err and "800 particles per joint" in err
+    assert "(covariance, particle)" in capsys.readouterr().out
     assert fused.stat().st_size > 1000
     assert main(["fuse", str(out / "recording.skf"), "-o", str(fused), "--grid",
                  "0.01"]) == 2

@@ -239,24 +239,40 @@ def _progress(what: str):
     return show
 
 
+class _Note:
+    """Says on stderr what is under way, once it has taken a few seconds (so a quick
+    failure is still one line): ``note(text)`` starts a stage, ``note(None)`` ends it."""
+
+    def __init__(self, command: str, delay: float = 2.0) -> None:
+        self.command, self.delay, self.timer = command, delay, None
+
+    def __call__(self, text: str | None) -> None:
+        import threading
+
+        if self.timer is not None:
+            self.timer.cancel()
+            self.timer = None
+        if text is not None:
+            self.timer = threading.Timer(self.delay, print, [f"skelfuse {self.command}: {text}"],
+                                         {"file": sys.stderr, "flush": True})
+            self.timer.daemon = True
+            self.timer.start()
+
+
 def _cmd_fuse(args: argparse.Namespace) -> int:
     from .fusion.files import fuse_files
 
     _check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
                   "fuse writes the fused-skeleton CSV")
     config = _fusion_config(args)
-    if config.filter.kind == "particle":
-        from .fusion.pipeline import warm_up
-
-        seconds, compiled = warm_up(config)
-        how = "compiled (cached for later runs)" if compiled else "loaded from the cache"
-        print(f"skelfuse fuse: particle filter kernels {how} in {seconds:.1f} s; "
-              f"{config.particles.count} particles per joint", file=sys.stderr)
-    result = fuse_files(args.inputs, args.output, calibration=args.calibration, config=config,
-                        progress=_progress("fusing"), calibration_seconds=args.sample,
-                        notify=lambda text: print(f"skelfuse fuse: {text}", file=sys.stderr,
-                                                  flush=True),
-                        **_read_options(args))
+    note = _Note("fuse")
+    try:
+        result = fuse_files(args.inputs, args.output, calibration=args.calibration,
+                            config=config, progress=_progress("fusing"),
+                            calibration_seconds=args.sample, notify=note,
+                            **_read_options(args))
+    finally:
+        note(None)
     if result.calibrated_here:
         quality = result.calibration.extra["quality"]
         residuals = ", ".join(f"{pair} {entry['median_mm']} mm"

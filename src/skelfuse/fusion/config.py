@@ -574,6 +574,11 @@ def defaults_toml(config: FusionConfig | None = None) -> str:
             comment = _field_comment(source, f.name)
             if comment:
                 lines.extend(f"# {c}" for c in comment)
+            bounds = BOUNDS.get(f"{name}.{f.name}")
+            if bounds is not None:
+                lines.append(f"# (from {_shown(bounds[0])} to {_shown(bounds[1])})")
+            elif f"{name}.{f.name}" in CHOICES:
+                lines.append(f"# (one of {', '.join(CHOICES[f'{name}.{f.name}'])})")
             value = getattr(table, f.name)
             if isinstance(value, MappingProxyType):
                 inner = ", ".join(f"{k} = {v!r}" for k, v in value.items())

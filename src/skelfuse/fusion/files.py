@@ -69,7 +69,7 @@ def fuse_files(
     calibration: str | PathLike[str] | None = None,
     config: FusionConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
-    notify: Callable[[str], None] | None = None,
+    notify: Callable[[str | None], None] | None = None,
     calibration_seconds: float = 120.0,
     max_range: float = MAX_RANGE_M,
     out_of_range: str = "error",
@@ -79,16 +79,18 @@ def fuse_files(
     The calibration comes from ``calibration`` (a JSON file), else from the inputs (a
     simulated recording carries its own), else it is computed from the skeletons
     (:func:`~skelfuse.calibrate.session.calibrate_source`, on at most
-    ``calibration_seconds`` of a longer recording), which ``calibrated_here`` reports and
-    ``notify`` is told of before it starts. The output is the fused-skeleton CSV
+    ``calibration_seconds`` of a longer recording), which ``calibrated_here`` reports.
+    ``notify(text)`` is told of each long stage as it starts (calibrating, compiling the
+    particle filter), ``notify(None)`` as it ends. The output is the fused-skeleton CSV
     (INTERFACES.md): world frame, metres. A run that would write no estimate at all raises
     :class:`InputError` and writes nothing.
     """
     from ..calibrate.session import calibrate_source
     from ..io.csv import FusedCsvWriter
     from ..io.source import open_recording
-    from .pipeline import Fuser
+    from .pipeline import Fuser, warm_up
 
+    notify = notify if notify is not None else (lambda text: None)
     started = time.perf_counter()
     source = open_recording(inputs, max_range=max_range, out_of_range=out_of_range)
     for stream in source.streams():
@@ -105,10 +107,10 @@ def fuse_files(
     elif source.calibration is not None:
         cal = source.calibration
     elif len(source.cameras) > 1:
-        if notify is not None:
-            notify(f"no calibration given: calibrating {len(source.cameras)} cameras from the "
-                   "skeletons first")
+        notify(f"no calibration given: calibrating {len(source.cameras)} cameras from the "
+               "skeletons first")
         cal = calibrate_source(source, seconds=calibration_seconds)
+        notify(None)
         calibrated_here = True
     else:  # one camera: its frame is the world
         name = source.camera_names[0]
@@ -117,6 +119,11 @@ def fuse_files(
                                  "reference": name})
     calibrated = time.perf_counter()
     fuser = Fuser(source.camera_names, [s.skeleton for s in source.streams()], cal, config)
+    if fuser.config.filter.kind == "particle":
+        notify("compiling the particle filter's kernels (once: they are cached for later "
+               "runs)")
+        warm_up(fuser.config)
+        notify(None)
     with FusedCsvWriter(output, fuser.skeleton.joint_names) as writer:
         for chunk in fuser.chunks(source, progress=progress):
             writer.write(chunk)

@@ -28,6 +28,7 @@ from ..recording import (
 from ..skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
 from ..sync import match_frames, median_period
 from .config import FusionConfig, ObservationConfig
+from .glitches import far_joints
 
 __all__ = [
     "CameraFrame",
@@ -264,17 +265,12 @@ def _glitches(positions: np.ndarray, seen: np.ndarray, radius: float) -> np.ndar
     No joint of a person lies that far from the middle of their joints, so such a report is
     a tracker's glitch; left in, a single one would start a track where nobody is, or drag
     a person's association and estimate metres away."""
-    count = seen.sum(axis=-1)  # (...,)
-    low = np.clip((count - 1) // 2, 0, None)[..., None]
-    high = np.clip(count // 2, 0, None)[..., None]
-    centre = np.empty(positions.shape[:-2] + (3,))
-    for axis in range(3):
-        ordered = np.sort(np.where(seen, positions[..., axis], np.inf), axis=-1)
-        centre[..., axis] = 0.5 * (np.take_along_axis(ordered, low, axis=-1)[..., 0]
-                                   + np.take_along_axis(ordered, high, axis=-1)[..., 0])
-    with np.errstate(invalid="ignore"):
-        distance = np.linalg.norm(positions - centre[..., None, :], axis=-1)
-    return seen & ~(distance <= radius)
+    joints = seen.shape[-1]
+    out = np.zeros(seen.shape, np.bool_)
+    far_joints(np.ascontiguousarray(positions).reshape(-1, joints, 3),
+               np.ascontiguousarray(seen).reshape(-1, joints), float(radius),
+               out.reshape(-1, joints))
+    return out
 
 
 def drop_impossible(positions: np.ndarray, radius: float) -> None:
@@ -282,8 +278,14 @@ def drop_impossible(positions: np.ndarray, radius: float) -> None:
     further than ``radius`` from the median of their skeleton's joints: no person has such a
     joint, so it is a filter that lost its way (under extreme settings), never an estimate
     to report. Normal output never has one."""
-    finite = np.isfinite(positions).all(axis=-1)
-    positions[_glitches(positions, finite, radius)] = np.nan
+    finite = ~np.isnan(positions[..., 0])
+    if finite.size > 4096:  # a chunk of ticks: only the slots that hold someone
+        rows = finite.any(axis=-1)
+        far = np.zeros(finite.shape, np.bool_)
+        far[rows] = _glitches(positions[rows], finite[rows], radius)
+    else:
+        far = _glitches(positions, finite, radius)
+    positions[far] = np.nan
 
 
 #: No depth camera reports a joint to better than this (σ per axis, metres). Below it the
