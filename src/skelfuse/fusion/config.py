@@ -178,11 +178,12 @@ class ObservationConfig:
     offset_time: float = 0.3
     #: Largest offset from the consensus one report may teach, metres.
     offset_limit: float = 0.05
-    #: A joint reported further than this from the median of its body's joints is a
-    #: tracker's glitch, not part of that body (no joint of a person lies 1.5 m from the
-    #: middle of their joints), and is ignored, metres: it can neither start a track nor
-    #: pull one.
-    body_radius: float = 1.5
+    #: A joint reported further than this from the middle of its body (the median of its
+    #: torso joints) is a tracker's glitch, not part of that body, and is ignored, metres:
+    #: it can neither start a track nor pull one. No joint of a person, however tall and
+    #: however posed, lies 2 m from the torso (in the shared recordings and motion capture,
+    #: 1.5 m at most).
+    body_radius: float = 2.0
 
     def __post_init__(self) -> None:
         _check(self, "observation")

@@ -32,28 +32,35 @@ def _kth(values, count, k):
 
 
 @njit(cache=True)
-def far_joints(positions, seen, radius, out):
+def far_joints(positions, seen, core, radius, out):
     """``out[n, j]``: joint ``j`` of body ``n`` is seen and lies further than ``radius``
-    metres from the per-axis median of the body's seen joints.
+    metres from the middle of the body: the per-axis median of its seen ``core`` joints (the
+    torso), or of all its seen joints when fewer than three core joints are seen.
 
-    ``positions`` ``(N, J, 3)`` metres (any frame), ``seen`` ``(N, J)`` bool, ``out``
-    ``(N, J)`` bool, all False on entry (only the far joints are set). A seen joint whose
-    position is not finite counts as far.
+    The torso, not every joint, makes the middle: a skeleton with many head and hand joints
+    (the Azure Kinect's 32) has its all-joint median at the head when the arms are raised,
+    and the feet 1.5 m from it. ``positions`` ``(N, J, 3)`` metres (any frame), ``seen``
+    ``(N, J)`` bool, ``core`` ``(J,)`` bool, ``out`` ``(N, J)`` bool, all False on entry (only
+    the far joints are set). A seen joint whose position is not finite counts as far.
     """
     n_bodies, n_joints = seen.shape
     buffer = np.empty(n_joints)
     centre = np.empty(3)
     for n in range(n_bodies):
         count = 0
+        in_core = 0
         for j in range(n_joints):
             if seen[n, j]:
                 count += 1
+                if core[j]:
+                    in_core += 1
         if count == 0:
             continue
+        only_core = in_core >= 3
         for a in range(3):
             m = 0
             for j in range(n_joints):
-                if seen[n, j]:
+                if seen[n, j] and (core[j] or not only_core):
                     buffer[m] = positions[n, j, a]
                     m += 1
             low = _kth(buffer, m, (m - 1) // 2)

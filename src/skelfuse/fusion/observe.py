@@ -246,7 +246,7 @@ def observations(
         ids[:, c, :b] = raw.body_ids[c]
         depth[:, c, :b] = p[..., 2]
     absent = ~np.isfinite(positions).all(axis=-1) | (ids[..., None] < 0)
-    absent |= _glitches(positions, states > 0, config.observation.body_radius)
+    absent |= _glitches(positions, states > 0, config.observation.body_radius, skeleton)
     states[absent] = 0
     positions[absent] = np.nan
     seen = states > 0
@@ -258,33 +258,37 @@ def observations(
                         camera_positions)
 
 
-def _glitches(positions: np.ndarray, seen: np.ndarray, radius: float) -> np.ndarray:
-    """``(..., J)`` bool: seen joints further than ``radius`` metres from the median of their
-    body's seen joints (per axis), in positions ``(..., J, 3)``.
+def _glitches(positions: np.ndarray, seen: np.ndarray, radius: float,
+              skeleton: SkeletonDefinition) -> np.ndarray:
+    """``(..., J)`` bool: seen joints further than ``radius`` metres from the middle of their
+    body (the median of its torso joints, :func:`~skelfuse.fusion.glitches.far_joints`), in
+    positions ``(..., J, 3)`` of ``skeleton``.
 
-    No joint of a person lies that far from the middle of their joints, so such a report is
+    No joint of a person lies that far from the middle of their body, so such a report is
     a tracker's glitch; left in, a single one would start a track where nobody is, or drag
     a person's association and estimate metres away."""
     joints = seen.shape[-1]
     out = np.zeros(seen.shape, np.bool_)
+    core = np.array([group == "torso" for group in skeleton.groups])
     far_joints(np.ascontiguousarray(positions).reshape(-1, joints, 3),
-               np.ascontiguousarray(seen).reshape(-1, joints), float(radius),
+               np.ascontiguousarray(seen).reshape(-1, joints), core, float(radius),
                out.reshape(-1, joints))
     return out
 
 
-def drop_impossible(positions: np.ndarray, radius: float) -> None:
+def drop_impossible(positions: np.ndarray, radius: float, skeleton: SkeletonDefinition
+                    ) -> None:
     """Set to NaN, in place, the joints of fused skeletons ``(..., J, 3)`` (metres) that lie
-    further than ``radius`` from the median of their skeleton's joints: no person has such a
-    joint, so it is a filter that lost its way (under extreme settings), never an estimate
-    to report. Normal output never has one."""
+    further than ``radius`` from the middle of their skeleton: no person has such a joint,
+    so it is a filter that lost its way (under extreme settings), never an estimate to
+    report. Normal output never has one."""
     finite = ~np.isnan(positions[..., 0])
     if finite.size > 4096:  # a chunk of ticks: only the slots that hold someone
         rows = finite.any(axis=-1)
         far = np.zeros(finite.shape, np.bool_)
-        far[rows] = _glitches(positions[rows], finite[rows], radius)
+        far[rows] = _glitches(positions[rows], finite[rows], radius, skeleton)
     else:
-        far = _glitches(positions, finite, radius)
+        far = _glitches(positions, finite, radius, skeleton)
     positions[far] = np.nan
 
 

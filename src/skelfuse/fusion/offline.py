@@ -177,7 +177,7 @@ class PostProcess:
                 start += len(c)
             kept[key] = full
         smoothed = rts_smooth(out, ids, kept, self.config.filter.motion == "zero-velocity")
-        drop_impossible(smoothed, self.config.observation.body_radius)
+        drop_impossible(smoothed, self.config.observation.body_radius, self.skeleton)
         emit = waiting if final else waiting - SMOOTH_LOOKAHEAD
         result = smoothed[:emit]
         if self.config.constraints.enabled:

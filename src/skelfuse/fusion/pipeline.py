@@ -282,7 +282,7 @@ class Fuser:
             **stored,
         )
         for estimate in (out, lagged):
-            drop_impossible(estimate, self.config.observation.body_radius)
+            drop_impossible(estimate, self.config.observation.body_radius, self.skeleton)
         return out, out_ids, lagged, lagged_ids, stored
 
 
