@@ -413,6 +413,45 @@ def test_damaged_csv_files_read_or_raise_input_error(tmp_path, data):
     read_both(read_csv, path)
 
 
+def index_and_read_agree(path: Path) -> None:
+    """The index of a CSV (read back a range of frames at a time, scanned in blocks of 64
+    bytes so that frames straddle blocks) and a whole read give the same streams, or both
+    an ``InputError`` (the first problem each meets can differ: the scan checks a block at a
+    time, the whole read each kind of check over every row)."""
+    from skelfuse.io import csv_index
+
+    direct = outcome(read_csv, path)
+    blocks, csv_index._BLOCK_BYTES = csv_index._BLOCK_BYTES, 64
+    try:
+        indexed = outcome(lambda p: [s.load() for s in csv_index.index(str(p),
+                                                                      max_range=np.inf)], path)
+    finally:
+        csv_index._BLOCK_BYTES = blocks
+    if isinstance(direct, InputError) or isinstance(indexed, InputError):
+        assert isinstance(direct, InputError) and isinstance(indexed, InputError), (
+            direct, indexed)
+        return
+    assert [s.name for s in indexed] == [s.name for s in direct]
+    for a, b in zip(indexed, direct, strict=True):
+        assert a.equals(b, orientations=False)
+
+
+@fuzz(200)
+@given(doc=csv_documents())
+def test_valid_csv_files_read_in_ranges_as_whole(tmp_path, doc):
+    path = tmp_path / "observations.csv"
+    path.write_bytes(doc.data)
+    index_and_read_agree(path)
+
+
+@fuzz(300)
+@given(data=mutated(small_csv_files))
+def test_damaged_csv_files_read_in_ranges_as_whole(tmp_path, data):
+    path = tmp_path / "damaged.csv"
+    path.write_bytes(data)
+    index_and_read_agree(path)
+
+
 _CSV_FIELDS = ["0", "1", "-1", "2", "3", "0.5", "1e999", "nan", "", " ", "x", "SpineBase",
                "HipCenter", "PELVIS", "Head", "cam", "c2", "9223372036854775808", "1_0", "０"]
 csv_like_rows = st.lists(

@@ -71,6 +71,29 @@ def test_an_indexed_azure_csv_with_crlf_a_bom_and_two_bodies(tmp_path):
     assert read_file(path).streams()[0].n_bodies == 2
 
 
+@pytest.mark.parametrize("layout", ["sections", "interleaved", "unordered"])
+def test_an_indexed_skelfuse_csv_reads_the_frames_a_whole_read_gives(rig, tmp_path, monkeypatch,
+                                                                    layout):
+    """Cameras one after the other (as skelfuse writes them), or their rows mixed (each
+    camera's frames in order), scanned in small blocks so frames straddle them; a file whose
+    frames go back and forth is read whole, with the same result."""
+    from skelfuse.io import csv_index
+    from skelfuse.io.csv import write_camera_csv
+
+    path = tmp_path / "rig.csv"
+    write_camera_csv(rig.streams(), path)
+    if layout != "sections":
+        header, *rows = path.read_text().splitlines()
+        by_camera = [[r for r in rows if r.split(",")[7] == n] for n in rig.camera_names]
+        mixed = [r for group in zip(*by_camera, strict=False) for r in group]
+        mixed += [r for group in by_camera for r in group[len(mixed) // len(by_camera):]]
+        if layout == "unordered":
+            mixed.append(mixed.pop(0))  # the first frame's first row comes last
+        path.write_text("\r\n".join([header, *mixed]) + "\r\n")
+    monkeypatch.setattr(csv_index, "_BLOCK_BYTES", 4096)
+    _same_source_and_file(str(path))
+
+
 def test_an_indexed_native_recording_reads_what_a_whole_read_gives(rig, tmp_path):
     path = tmp_path / "rig.skf"
     write_native(rig, path)

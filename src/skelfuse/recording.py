@@ -437,7 +437,7 @@ def limit_range(stream: CameraStream, max_range: float = MAX_RANGE_M, policy: st
     t, b, j = (int(v) for v in np.argwhere(beyond)[0])
     where = path if path is not None else stream.metadata.get("path", stream.name)
     if policy == "error":
-        raise range_error(stream.skeleton.joint_names[j], f"body slot {b}",
+        raise range_error(stream.skeleton.joint_names[j], f"body {int(stream.body_ids[t, b])}",
                           float(np.abs(stream.positions[t, b, j]).max()), max_range, where, t)
     positions = stream.positions.copy()
     states = stream.states.copy()

@@ -119,5 +119,8 @@ def int64(text: str) -> int:
 
 
 def int64_column(values: Sequence[str]) -> np.ndarray:
-    """``(N,)`` int64 from integer texts; ValueError or OverflowError on the first bad one."""
-    return np.array([int64(v) for v in values], dtype=np.int64)
+    """``(N,)`` int64 from integer texts; ValueError or OverflowError on a bad one.
+
+    numpy parses each text with Python's ``int`` (the same texts are integers) and refuses
+    values beyond int64 with OverflowError, in one call."""
+    return np.array(values, dtype=np.int64)

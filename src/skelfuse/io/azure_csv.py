@@ -398,7 +398,7 @@ def _check_block_range(arrays: _Arrays, max_range: float, policy: str, path: str
         return 0
     if policy == "error":
         row, joint = (int(v) for v in np.argwhere(beyond)[0])
-        raise range_error(AZURE_KINECT.joint_names[joint], f"body_idx {arrays.body[row]}",
+        raise range_error(AZURE_KINECT.joint_names[joint], f"body {arrays.body[row]}",
                           float(np.abs(arrays.rows[row, joint]).max()), max_range, path,
                           first_frame + int(arrays.frame_of_row[row]))
     return int(beyond.sum())

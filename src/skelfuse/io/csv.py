@@ -19,7 +19,9 @@ which a camera saw nobody has no rows.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from os import PathLike, fspath
 from pathlib import Path
 
@@ -27,11 +29,11 @@ import numpy as np
 
 from ..errors import InputError
 from ..recording import STATE_TRACKED, CameraStream, assign_slots
-from ..skeletons import skeleton_for_joint_names
+from ..skeletons import SkeletonDefinition, skeleton_for_joint_names
 from ._text import first_unparsable, int64, int64_column
 from .atomic import atomic_open
 
-__all__ = ["FusedCsvWriter", "read", "read_csv", "sniff", "write_camera_csv",
+__all__ = ["FusedCsvWriter", "index", "read", "read_csv", "sniff", "write_camera_csv",
            "write_fused_csv"]
 
 REQUIRED = ("frame", "time", "body", "joint", "x", "y", "z")
@@ -65,44 +67,112 @@ def read_csv(path: str | PathLike[str], name: str | None = None) -> list[CameraS
         raise InputError(f"cannot read: {error.strerror}", path) from None
     except UnicodeDecodeError:
         raise InputError("not a UTF-8 text file", path) from None
-    lines = text.splitlines()
+    lines = split_lines(text)
     if not lines or not lines[0].strip():
         raise InputError("empty file", path)
-    columns = [c.strip().lower() for c in lines[0].split(",")]
+    header = parse_header(lines[0], path)
+    rows = parse_rows(lines[1:], 2, header, path)
+    if rows is None:
+        raise InputError("no rows after the header: the recording is empty", path)
+    names = rows.camera_names(path)
+    if name is not None and len(names) != 1:
+        raise InputError(f"NAME=PATH names one camera, but the file holds {len(names)}", path)
+    return [build_stream(name if name is not None else camera, rows.of(camera), path)
+            for camera in names]
+
+
+def split_lines(text: str) -> list[str]:
+    """Lines of ``text`` split at ``\\n``, ``\\r\\n`` or ``\\r`` only (as a file's bytes
+    split: other characters that ``str.splitlines`` breaks at stay inside their field)."""
+    if "\r" not in text:
+        return text.split("\n")
+    return _LINE_END.split(text)
+
+
+_LINE_END = re.compile(r"\r\n|\r|\n")
+
+
+@dataclass(frozen=True)
+class Header:
+    """The columns the header line names."""
+
+    n_columns: int
+    camera: int | None  # the camera column, if any
+    state: int | None  # the state column, if any
+
+
+def parse_header(line: str, path: str) -> Header:
+    columns = [c.strip().lower() for c in line.split(",")]
     if tuple(columns[:7]) != REQUIRED:
         raise InputError(
-            f"expected a header starting {','.join(REQUIRED)}, got {lines[0][:80]!r}", path, line=1
+            f"expected a header starting {','.join(REQUIRED)}, got {line[:80]!r}", path, line=1
         )
     if len(set(columns)) != len(columns):
         raise InputError("the header names a column twice", path, line=1)
-    n_columns = len(columns)
-    camera_col = columns.index("camera") if "camera" in columns else None
-    state_col = columns.index("state") if "state" in columns else None
+    return Header(len(columns), columns.index("camera") if "camera" in columns else None,
+                  columns.index("state") if "state" in columns else None)
 
-    rows: list[list[str]] = []
+
+@dataclass
+class Rows:
+    """Parsed data rows: one entry per row, in file order."""
+
+    frames: np.ndarray  # (R,) int64
+    times: np.ndarray  # (R,) float64 seconds
+    bodies: np.ndarray  # (R,) int64
+    joints: np.ndarray  # (R,) str, stripped
+    xyz: np.ndarray  # (R, 3) float64 metres
+    states: np.ndarray  # (R,) int64
+    cameras: np.ndarray | None  # (R,) str, or None without a camera column
+    lines: np.ndarray  # (R,) 1-based line numbers
+
+    def camera_names(self, path: str) -> list[str]:
+        """Camera names in order of first appearance (the file's stem without a column)."""
+        if self.cameras is None:
+            return [Path(path).stem]
+        _, first = np.unique(self.cameras, return_index=True)
+        return [str(self.cameras[k]) for k in sorted(first)]
+
+    def of(self, camera: str | None = None, select: np.ndarray | None = None) -> Rows:
+        """The rows of ``camera`` (all of them without a camera column), or ``select``."""
+        if select is None:
+            if self.cameras is None:
+                return self
+            select = self.cameras == camera
+        return Rows(self.frames[select], self.times[select], self.bodies[select],
+                    self.joints[select], self.xyz[select], self.states[select],
+                    None if self.cameras is None else self.cameras[select], self.lines[select])
+
+
+def parse_rows(lines: Sequence[str], first_line: int, header: Header, path: str) -> Rows | None:
+    """Parse data ``lines`` (the first is line ``first_line`` of the file); blank lines are
+    skipped. None when there is no row. Every field is checked, errors name their line."""
+    n_columns = header.n_columns
+    rows: list[str] = []
     line_numbers: list[int] = []
-    for number, line in enumerate(lines[1:], start=2):
+    for number, line in enumerate(lines, start=first_line):
         if not line.strip():
             continue
-        fields = line.split(",")
-        if len(fields) != n_columns:
+        if line.count(",") != n_columns - 1:
             raise InputError(
-                f"expected {n_columns} fields, got {len(fields)}", path, line=number
+                f"expected {n_columns} fields, got {line.count(',') + 1}", path, line=number
             )
-        rows.append(fields)
+        rows.append(line)
         line_numbers.append(number)
     if not rows:
-        raise InputError("no rows after the header: the recording is empty", path)
+        return None
     lines_arr = np.array(line_numbers)
-    cols = list(zip(*rows, strict=True))
+    # one split of all rows, then every n-th field: a column (far faster than row by row)
+    tokens = ",".join(rows).split(",")
+    cols = [tokens[k::n_columns] for k in range(n_columns)]
     frames = _column(cols[0], np.int64, "frame", lines_arr, path)
     times = _column(cols[1], np.float64, "time", lines_arr, path)
     bodies = _column(cols[2], np.int64, "body", lines_arr, path)
     joints = np.array([j.strip() for j in cols[3]])
     xyz = np.stack([_column(cols[k], np.float64, c, lines_arr, path) for k, c in
                     ((4, "x"), (5, "y"), (6, "z"))], axis=-1)
-    if state_col is not None:
-        states = _column(cols[state_col], np.int64, "state", lines_arr, path)
+    if header.state is not None:
+        states = _column(cols[header.state], np.int64, "state", lines_arr, path)
         bad = (states < 0) | (states > 2)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
@@ -113,29 +183,13 @@ def read_csv(path: str | PathLike[str], name: str | None = None) -> list[CameraS
         if (values < 0).any():
             k = int(np.flatnonzero(values < 0)[0])
             raise InputError(f"{what} {values[k]} is negative", path, line=int(lines_arr[k]))
-    if camera_col is not None:
-        cameras = np.array([c.strip() for c in cols[camera_col]])
+    cameras = None
+    if header.camera is not None:
+        cameras = np.array([c.strip() for c in cols[header.camera]])
         if (cameras == "").any():
             k = int(np.flatnonzero(cameras == "")[0])
             raise InputError("empty camera name", path, line=int(lines_arr[k]))
-        _, first = np.unique(cameras, return_index=True)
-        names = [str(cameras[k]) for k in sorted(first)]
-    else:
-        cameras = None
-        names = [Path(path).stem]
-    if name is not None and len(names) != 1:
-        raise InputError(f"NAME=PATH names one camera, but the file holds {len(names)}", path)
-    streams = []
-    for camera in names:
-        select = np.ones(len(rows), bool) if cameras is None else cameras == camera
-        streams.append(
-            _build_stream(
-                name if name is not None else camera,
-                frames[select], times[select], bodies[select], joints[select], xyz[select],
-                states[select], lines_arr[select], path,
-            )
-        )
-    return streams
+    return Rows(frames, times, bodies, joints, xyz, states, cameras, lines_arr)
 
 
 def _column(values: Sequence[str], dtype, what: str, lines: np.ndarray, path: str) -> np.ndarray:
@@ -154,24 +208,15 @@ def _column(values: Sequence[str], dtype, what: str, lines: np.ndarray, path: st
     return out
 
 
-def _build_stream(
-    name: str,
-    frames: np.ndarray,
-    times: np.ndarray,
-    bodies: np.ndarray,
-    joints: np.ndarray,
-    xyz: np.ndarray,
-    states: np.ndarray,
-    lines: np.ndarray,
-    path: str,
-) -> CameraStream:
+def build_stream(name: str, rows: Rows, path: str,
+                 skeleton: SkeletonDefinition | None = None) -> CameraStream:
+    """One camera's rows as a checked :class:`CameraStream` (slots in order of first
+    appearance); ``skeleton`` is the one its joint names fit, unless given."""
+    frames, times, bodies, joints = rows.frames, rows.times, rows.bodies, rows.joints
+    xyz, states, lines = rows.xyz, rows.states, rows.lines
     joint_names, joint_first = np.unique(joints, return_index=True)
-    try:
-        skeleton = skeleton_for_joint_names([str(j) for j in joint_names])
-    except InputError as error:
-        culprit = [k for k, j in enumerate(joint_names) if repr(str(j)) in error.message]
-        line = int(lines[joint_first[culprit[0]]]) if culprit else None
-        raise error.located(path, line=line) from None
+    if skeleton is None:
+        skeleton = skeleton_of(joint_names, lines[joint_first], path)
     file_to_skeleton = skeleton.indices([str(j) for j in joint_names])
     joint_index = file_to_skeleton[np.searchsorted(joint_names, joints)]
 
@@ -204,15 +249,13 @@ def _build_stream(
         seen[frame_row[k]].setdefault(int(bodies[k]))
     ids_per_frame = [list(ids) for ids in seen]
     try:
-        body_ids, slots = assign_slots(ids_per_frame)
+        body_ids, _ = assign_slots(ids_per_frame)
     except InputError as error:
         k = int(np.flatnonzero(frame_row == error.frame)[0])
         raise InputError(f"camera {name!r}: {error.message}", path, line=int(lines[k])) \
             from None
-    slot_lookup = [dict(zip(ids, s, strict=True)) for ids, s in zip(ids_per_frame, slots,
-                                                                     strict=True)]
-    body_slot = np.array([slot_lookup[f][int(b)] for f, b in zip(frame_row, bodies, strict=True)],
-                         dtype=np.intp)
+    # each row's slot: where its body id sits in its frame
+    body_slot = np.argmax(body_ids[frame_row] == bodies[:, None], axis=1)
 
     n_frames, n_slots = body_ids.shape
     flat = (frame_row * n_slots + body_slot) * skeleton.n_joints + joint_index
@@ -238,6 +281,18 @@ def _build_stream(
         metadata={"path": path},
     )
     return stream.validate(path)
+
+
+def skeleton_of(joint_names: Sequence[str], first_lines: Sequence[int], path: str
+                ) -> SkeletonDefinition:
+    """The skeleton ``joint_names`` (distinct, sorted) belong to; an unknown name is an error
+    naming the line where it first appears (``first_lines``, one per name)."""
+    try:
+        return skeleton_for_joint_names([str(j) for j in joint_names])
+    except InputError as error:
+        culprit = [k for k, j in enumerate(joint_names) if repr(str(j)) in error.message]
+        line = int(first_lines[culprit[0]]) if culprit else None
+        raise error.located(path, line=line) from None
 
 
 # --------------------------------------------------------------------------------------
@@ -376,3 +431,11 @@ class FusedCsvWriter:
         self.rows += len(lines)
         self.ticks += len(chunk)
         self._file.write("".join(lines))
+
+
+def index(path: str, name: str | None = None, **options) -> list:
+    """Format protocol entry point for long files: sources that read ranges of frames
+    (:func:`skelfuse.io.csv_index.index`)."""
+    from .csv_index import index as scan
+
+    return scan(path, name, **options)
