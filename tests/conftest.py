@@ -77,3 +77,15 @@ def best_camera_mpjpe(recording) -> float:
 
     rows = {k: evaluate(v, recording.truth) for k, v in baselines(recording).items()}
     return next(r.mpjpe_mm for k, r in rows.items() if k.startswith("best camera"))
+
+
+def simulate_folder(tmp_path_factory, rig: str, *flags: str) -> Path:
+    """``skelfuse simulate`` of the shipped clip on ``rig`` into a fresh folder (each camera
+    exported as a CSV unless ``flags`` say otherwise); returns the folder."""
+    from skelfuse.cli import main
+
+    out = tmp_path_factory.mktemp("sim") / "sim"
+    assert main(["simulate", "--motion", "cmu_131_01", "--rig", rig, "-o", str(out),
+                 *(flags or ("--export", "csv"))]) == 0
+    return out
+

@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import shared
+from conftest import shared, simulate_folder
 from skelfuse.cli import MAX_SIMULATED_PEOPLE, main
 from skelfuse.errors import InputError
 from skelfuse.fusion.config import BOUNDS, CHOICES, FusionConfig, load_config
@@ -31,10 +31,8 @@ from skelfuse.skeletons import JOINT_GROUPS
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    out = tmp_path_factory.mktemp("values") / "sim"
-    assert main(["simulate", "--motion", "cmu_131_01", "--rig", "thesis-90", "-o", str(out),
-                 "--export", "csv"]) == 0
-    return out
+    """A simulated thesis-90 recording, with each camera exported as a CSV."""
+    return simulate_folder(tmp_path_factory, "thesis-90")
 
 
 @pytest.fixture(scope="module")

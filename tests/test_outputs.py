@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import make_stream, shared
+from conftest import make_stream, shared, simulate_folder
 from skelfuse.cli import main
 from skelfuse.errors import InputError
 from skelfuse.io.atomic import atomic_open, is_stream
@@ -34,10 +34,7 @@ def _run(*args: str, **kwargs) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     """A simulated front-3 recording, with each camera exported as a CSV."""
-    out = tmp_path_factory.mktemp("outputs") / "sim"
-    assert main(["simulate", "--motion", "cmu_131_01", "--rig", "front-3", "-o", str(out),
-                 "--export", "csv"]) == 0
-    return out
+    return simulate_folder(tmp_path_factory, "front-3")
 
 
 def _bytes(*paths) -> list[bytes]:

@@ -31,13 +31,15 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     from .fusion.config import FusionConfig
     from .fusion.pipeline import fuse_recording
     from .fusion.smoothers import smooth_pose_sequence
+    from .io.atomic import output_folder
     from .io.csv import write_fused_csv
     from .io.native import write_native
     from .metrics import evaluate
     from .report import format_table
     from .sim.simulate import simulate
 
-    _make_folder(output)
+    output_folder(output, "the demo")
+    os.makedirs(output, exist_ok=True)
     recording = simulate(DEMO_CLIP, DEMO_RIG, "kinect2", seed).recording
     truth = recording.truth
     yield (f"demo: simulated the shipped clip {DEMO_CLIP} ({truth.timestamps.size} frames at "
@@ -78,16 +80,3 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     yield (f"demo: fused MPJPE {rows[next(iter(rows))].mpjpe_mm:.1f} mm, "
            f"best camera {rows[best].mpjpe_mm:.1f} mm")
 
-
-def _make_folder(output: str | os.PathLike[str]) -> None:
-    """Create ``output`` (not its parents, as no command does) or reuse it."""
-    from .errors import InputError
-
-    output = os.fspath(output)
-    parent = os.path.dirname(os.path.abspath(output))
-    if not os.path.isdir(parent):
-        raise InputError(f"cannot write: folder {os.path.dirname(output) or '.'!r} does not "
-                         "exist", output)
-    if os.path.exists(output) and not os.path.isdir(output):
-        raise InputError("is a file; the demo writes a folder", output)
-    os.makedirs(output, exist_ok=True)

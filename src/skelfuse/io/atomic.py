@@ -31,7 +31,7 @@ from typing import IO
 from ..errors import InputError
 
 __all__ = ["STDOUT", "atomic_open", "atomic_write_bytes", "atomic_write_text", "is_stream",
-           "refuse_inputs"]
+           "output_folder", "refuse_inputs"]
 
 #: The output name that means standard output.
 STDOUT = "-"
@@ -190,3 +190,16 @@ def refuse_inputs(output: str | PathLike[str] | None, inputs: Iterable[str | Pat
         if (info.st_dev, info.st_ino) == (out.st_dev, out.st_ino):
             raise InputError(f"is also an input ({fspath(spec)}): writing it would destroy "
                              "that input; choose another output", output)
+
+
+def output_folder(path: str | PathLike[str], command: str) -> str:
+    """Check that folder ``path`` may be written by ``command`` (its parent exists; it is not
+    a file) and return its parent. No command creates missing parent folders."""
+    path = fspath(path)
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise InputError(f"cannot write: folder {os.path.dirname(path) or '.'!r} does not "
+                         "exist", path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise InputError(f"is a file; {command} writes a folder", path)
+    return parent

@@ -150,17 +150,20 @@ def _put(archive: zipfile.ZipFile, name: str, data: bytes, method: int) -> None:
     archive.writestr(info, data)
 
 
-def read_native(path: str | PathLike[str]) -> Recording:
-    """Read a native ``.skf`` recording, checking its manifest and every array's shape."""
-    path = fspath(path)
+def _open_archive(path: str) -> zipfile.ZipFile:
     try:
-        archive = zipfile.ZipFile(path)
+        return zipfile.ZipFile(path)
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
     except (zipfile.BadZipFile, NotImplementedError, ValueError, EOFError):
         raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)",
                          path) from None
-    with archive:
+
+
+def read_native(path: str | PathLike[str]) -> Recording:
+    """Read a native ``.skf`` recording, checking its manifest and every array's shape."""
+    path = fspath(path)
+    with _open_archive(path) as archive:
         try:
             return _read(archive, path)
         except NotImplementedError as error:  # a compression method zipfile lacks
@@ -219,14 +222,7 @@ def index(path: str, name: str | None = None, *, max_range: float = MAX_RANGE_M,
     from .source import RecordingSource, checked_reader
 
     path = fspath(path)
-    try:
-        archive = zipfile.ZipFile(path)
-    except OSError as error:
-        raise InputError(f"cannot read: {error.strerror}", path) from None
-    except (zipfile.BadZipFile, NotImplementedError, ValueError, EOFError):
-        raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)",
-                         path) from None
-    with archive:
+    with _open_archive(path) as archive:
         members = [info for info in archive.infolist() if info.filename.startswith("cameras/")]
         if any(info.compress_type != zipfile.ZIP_STORED for info in members):
             return RecordingSource.from_recording(read_native(path))
@@ -363,37 +359,18 @@ class _StoredArray:
 
 def _stored_member(archive: zipfile.ZipFile, member: str, dtype, path: str) -> _StoredArray:
     """An uncompressed ``.npy`` member's shape and where its data starts in the file."""
+    info = _member(archive, member, path)
     try:
-        info = archive.getinfo(member)
-    except KeyError:
-        raise InputError(f"damaged skelfuse recording: {member} is missing", path) from None
-    _check_declared_size(info, path)
-    try:
+        data_start = _data_start(info, path)
         with open(path, "rb") as f:
-            f.seek(info.header_offset)
-            local = f.read(30)
-            if len(local) != 30 or local[:4] != b"PK\x03\x04":
-                raise zipfile.BadZipFile(f"bad local header for {info.filename}")
-            name_length, extra_length = struct.unpack("<HH", local[26:30])
-            data_start = info.header_offset + 30 + name_length + extra_length
             f.seek(data_start)
-            header = io.BytesIO(f.read(min(info.file_size, _MAX_NPY_HEADER)))
-        version = np.lib.format.read_magic(header)
-        if version == (1, 0):
-            shape, fortran, file_dtype = np.lib.format.read_array_header_1_0(header)
-        else:
-            shape, fortran, file_dtype = np.lib.format.read_array_header_2_0(header)
+            head = f.read(min(info.file_size, _MAX_NPY_HEADER))
+        shape, count, offset = _npy_header(head, member, dtype, path)
     except (zipfile.BadZipFile, ValueError, EOFError, OSError) as error:
         raise InputError(f"damaged skelfuse recording: {member}: {error}", path) from None
-    if file_dtype != dtype or fortran:
-        raise InputError(f"{member}: expected C-ordered {np.dtype(dtype)}, got {file_dtype}", path)
-    count = 1
-    for n in shape:
-        count *= n
-    if any(n < 0 for n in shape) or header.tell() + count * file_dtype.itemsize != info.file_size:
+    if offset + count * np.dtype(dtype).itemsize != info.file_size:
         raise InputError(f"damaged skelfuse recording: {member} has the wrong size", path)
-    return _StoredArray(path, info, data_start, data_start + header.tell(), tuple(shape),
-                        file_dtype)
+    return _StoredArray(path, info, data_start, data_start + offset, shape, np.dtype(dtype))
 
 
 def _truth(archive: zipfile.ZipFile, manifest: dict[str, Any], path: str
@@ -449,24 +426,40 @@ def _array(archive: zipfile.ZipFile, member: str, dtype, path: str) -> np.ndarra
     Stored (uncompressed) members are read straight from the file into the array's memory,
     which is what makes loading an hour of data take a fraction of a second.
     """
-    try:
-        info = archive.getinfo(member)
-    except KeyError:
-        raise InputError(f"damaged skelfuse recording: {member} is missing", path) from None
-    _check_declared_size(info, path)
+    info = _member(archive, member, path)
     try:
         if info.compress_type == zipfile.ZIP_STORED:
             data = _stored_bytes(info, path)
         else:
             data = bytearray(archive.read(member))
-        header = io.BytesIO(bytes(memoryview(data)[:_MAX_NPY_HEADER]))
-        version = np.lib.format.read_magic(header)
-        if version == (1, 0):
-            shape, fortran, file_dtype = np.lib.format.read_array_header_1_0(header)
-        else:
-            shape, fortran, file_dtype = np.lib.format.read_array_header_2_0(header)
+        shape, count, offset = _npy_header(bytes(memoryview(data)[:_MAX_NPY_HEADER]), member,
+                                           dtype, path)
     except (zipfile.BadZipFile, ValueError, EOFError, OSError, zlib.error) as error:
         raise InputError(f"damaged skelfuse recording: {member}: {error}", path) from None
+    if offset + count * np.dtype(dtype).itemsize != len(data):
+        raise InputError(f"damaged skelfuse recording: {member} has the wrong size", path)
+    return np.frombuffer(data, dtype=dtype, count=count, offset=offset).reshape(shape)
+
+
+def _member(archive: zipfile.ZipFile, member: str, path: str) -> zipfile.ZipInfo:
+    """The member's entry, its declared size checked against the file."""
+    try:
+        info = archive.getinfo(member)
+    except KeyError:
+        raise InputError(f"damaged skelfuse recording: {member} is missing", path) from None
+    _check_declared_size(info, path)
+    return info
+
+
+def _npy_header(head: bytes, member: str, dtype, path: str) -> tuple[tuple, int, int]:
+    """``(shape, element count, data offset)`` of an ``.npy`` whose first bytes are
+    ``head``; an other dtype, Fortran order or a negative dimension is refused."""
+    header = io.BytesIO(head)
+    version = np.lib.format.read_magic(header)
+    if version == (1, 0):
+        shape, fortran, file_dtype = np.lib.format.read_array_header_1_0(header)
+    else:
+        shape, fortran, file_dtype = np.lib.format.read_array_header_2_0(header)
     if file_dtype != dtype or fortran:
         raise InputError(f"{member}: expected C-ordered {np.dtype(dtype)}, got {file_dtype}", path)
     if any(n < 0 for n in shape):
@@ -474,10 +467,7 @@ def _array(archive: zipfile.ZipFile, member: str, dtype, path: str) -> np.ndarra
     count = 1
     for n in shape:
         count *= n  # Python integers: no overflow
-    offset = header.tell()
-    if offset + count * file_dtype.itemsize != len(data):
-        raise InputError(f"damaged skelfuse recording: {member} has the wrong size", path)
-    return np.frombuffer(data, dtype=file_dtype, count=count, offset=offset).reshape(shape)
+    return tuple(shape), count, header.tell()
 
 
 _MAX_NPY_HEADER = 65536 + 16
@@ -498,15 +488,22 @@ def _check_declared_size(info: zipfile.ZipInfo, path: str) -> None:
         )
 
 
-def _stored_bytes(info: zipfile.ZipInfo, path: str) -> bytearray:
-    """The bytes of an uncompressed member, read at its offset, CRC checked."""
+def _data_start(info: zipfile.ZipInfo, path: str) -> int:
+    """Where an uncompressed member's bytes start in the file (after its local header)."""
     with open(path, "rb") as f:
         f.seek(info.header_offset)
         local = f.read(30)
-        if len(local) != 30 or local[:4] != b"PK\x03\x04":
-            raise zipfile.BadZipFile(f"bad local header for {info.filename}")
-        name_length, extra_length = struct.unpack("<HH", local[26:30])
-        f.seek(info.header_offset + 30 + name_length + extra_length)
+    if len(local) != 30 or local[:4] != b"PK\x03\x04":
+        raise zipfile.BadZipFile(f"bad local header for {info.filename}")
+    name_length, extra_length = struct.unpack("<HH", local[26:30])
+    return info.header_offset + 30 + name_length + extra_length
+
+
+def _stored_bytes(info: zipfile.ZipInfo, path: str) -> bytearray:
+    """The bytes of an uncompressed member, read at its offset, CRC checked."""
+    start = _data_start(info, path)
+    with open(path, "rb") as f:
+        f.seek(start)
         data = bytearray(info.file_size)
         if f.readinto(data) != info.file_size:
             raise zipfile.BadZipFile(f"{info.filename} is truncated")

@@ -248,12 +248,9 @@ def simulate_to_folder(
 def _check_folder(output: str, motion, overwrite: bool) -> str:
     """The parent folder of ``output``, once ``output`` may be written (see
     :func:`simulate_to_folder`)."""
-    parent = os.path.dirname(os.path.abspath(output))
-    if not os.path.isdir(parent):
-        raise InputError(f"cannot write: folder {os.path.dirname(output) or '.'!r} does not "
-                         "exist", output)
-    if os.path.exists(output) and not os.path.isdir(output):
-        raise InputError("is a file; simulate writes a folder", output)
+    from ..io.atomic import output_folder
+
+    parent = output_folder(output, "simulate")
     if os.path.isdir(output):
         held = sorted(os.listdir(output))
         if held and not overwrite:
