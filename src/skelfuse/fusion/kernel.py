@@ -3,8 +3,8 @@ constrain — one tick after another, batched over people and joints.
 
 :func:`fuse_ticks` advances the filter state over ``K`` ticks of prepared observations
 (:class:`~skelfuse.fusion.observe.Observations`). Online, ``Fuser.step`` calls it with one
-tick; offline, ``Fuser.run`` calls it once with every tick: the same compiled computation, so
-online and offline agree to the last bit.
+tick; offline, ``Fuser.chunks`` calls it with a chunk of ticks at a time: the same compiled
+computation, so online and offline agree to the last bit.
 
 Per joint the state is ``(position, velocity)``, 6 numbers, with a 6×6 covariance; a
 zero-velocity model keeps the velocity at zero. Measurements are positions with a full 3×3

@@ -2,8 +2,10 @@
 
 Both prepare observations with the same vectorised stages (:mod:`skelfuse.fusion.observe`)
 and advance the same compiled sequential core (:func:`skelfuse.fusion.kernel.fuse_ticks`):
-online with one tick per call, offline with all ticks in one call. A test holds the two
-equal. The offline path can add a Rauch–Tung–Striebel smoother (``filter.smooth``).
+online with one tick per call, offline (``Fuser.chunks``) a chunk of ticks per call, the
+state carried between calls. Tests hold online, offline and any chunking equal. What the
+offline path adds after the tick loop (the fixed lag, a Rauch–Tung–Striebel smoother, the
+baselines' smoothing) is :mod:`skelfuse.fusion.offline`.
 """
 
 from __future__ import annotations
