@@ -22,6 +22,7 @@ from numba import njit
 from .bones import constrain_bones, learn_bone_lengths
 from .config import RULES
 from .facing import label_facing, mirrored_by_feet, swap_sides
+from .glitches import far_joints
 from .kalman import inverse3, mahalanobis2, predict, smooth_previous, update
 from .labels import best_per_side, relabel
 from .particles import advance_person, follow_moves, swap_clouds
@@ -30,8 +31,8 @@ from .particles import advance_person, follow_moves, swap_clouds
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5
 F_RAY, F_BEST_W, F_OTHER_W, F_TOL, F_CONSTRAIN, F_ZERO_VEL, F_AUTO_LABEL = 6, 7, 8, 9, 10, 11, 12
 F_VEL_VAR, F_STIFFNESS, F_MAX_VAR, F_SOFT, F_ROBUST = 13, 14, 15, 16, 17
-F_OFFSET_TIME, F_OFFSET_LIMIT, F_RELATIVE = 18, 19, 20
-N_FLOAT = 21
+F_OFFSET_TIME, F_OFFSET_LIMIT, F_RELATIVE, F_BODY_RADIUS = 18, 19, 20, 21
+N_FLOAT = 22
 # indices into the integer parameter vector
 I_RULE, I_HYST, I_FORCE, I_MIN_SAMPLES, I_UPDATE_EVERY, I_SWEEPS, I_FLIP_AFTER, I_RAMP = range(8)
 I_PARTICLE = 8
@@ -90,7 +91,7 @@ def _follow_offsets(offset_j, teach, zraw, consensus, restart, alpha, limit):
 @njit(cache=True)
 def fuse_ticks(
     tick_times, obs, states, ids, scores, sigmas, cam_pos,
-    sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint,
+    sides, pair_of, pair_index, mirror, bones, pairs4, root, q_joint, gate_joint, core,
     fpar, ipar,
     x, pc, alive, init, last_obs, last_time, reject, person_ids, counters, assoc, last_seen,
     flags, pending, against_feet, walk, seen, hist, hist_count, learned, median_bin,
@@ -162,6 +163,7 @@ def fuse_ticks(
     pshare = np.ones(n_joints)  # re-acquisition: the share of the move taken this tick
     pold = np.zeros((n_joints, 6))
     before = np.zeros((n_joints, 3))  # positions before the bone constraints
+    far = np.zeros((1, n_joints), np.bool_)
     for k in range(n_ticks):
         t = tick_times[k]
         # ---- predict, drop people nobody has seen for too long
@@ -577,6 +579,14 @@ def fuse_ticks(
             if store:  # the smoother works on the filter's own states, before constraints
                 xs_f[k, p] = x[p]
                 ps_f[k, p] = pc[p]
+            # ---- a joint estimated where no body reaches (a filter that lost its way under
+            # extreme settings) is forgotten before it can drag its bones: the next report
+            # starts it afresh
+            far[:, :] = False
+            far_joints(x[p:p + 1, :, :3], init[p:p + 1], core, fpar[F_BODY_RADIUS], far)
+            for j in range(n_joints):
+                if far[0, j]:
+                    init[p, j] = False
             # ---- bone lengths: learn from frames with both ends tracked, then constrain
             if fpar[F_CONSTRAIN] > 0.5:
                 seen[p, 3] += 1.0  # this person's own frame count

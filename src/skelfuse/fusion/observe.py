@@ -297,6 +297,10 @@ def drop_impossible(positions: np.ndarray, radius: float, skeleton: SkeletonDefi
 #: the gate then refuses the reports and the estimate runs away: whatever the noise model's
 #: settings multiply to, σ is never smaller.
 MIN_SIGMA = 0.005
+#: ... nor, before the facing angle's factor, worse than this: a report half a metre
+#: uncertain says little about where a person is, and with more the filter coasts on its
+#: velocity, ignoring the cameras, out of the room.
+MAX_SIGMA = 0.5
 
 
 def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.ndarray,
@@ -307,4 +311,4 @@ def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.n
     sigma = model.tracked_sigma * group * (z / model.reference_depth) ** model.depth_exponent
     sigma = sigma * np.where(states == STATE_INFERRED, model.inferred_factor, 1.0)
     sigma = sigma * (1.0 + model.score_gain * (1.0 - scores))[..., None]
-    return np.maximum(sigma, MIN_SIGMA)
+    return np.clip(sigma, MIN_SIGMA, MAX_SIGMA)

@@ -335,6 +335,7 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     fpar[kernel.F_OFFSET_TIME] = 0.0 if unfiltered else config.observation.offset_time
     fpar[kernel.F_OFFSET_LIMIT] = config.observation.offset_limit
     fpar[kernel.F_RELATIVE] = float(config.outliers.relative)
+    fpar[kernel.F_BODY_RADIUS] = config.observation.body_radius
     ipar = np.zeros(kernel.N_INT, np.int64)
     ipar[kernel.I_RULE] = kernel.RULE_CODES[config.rule.rule]
     ipar[kernel.I_HYST] = config.labels.frames
@@ -345,9 +346,10 @@ def _static_arrays(skeleton: SkeletonDefinition, config: FusionConfig) -> dict:
     ipar[kernel.I_FLIP_AFTER] = config.labels.flip_after
     ipar[kernel.I_RAMP] = config.outliers.reacquire_frames
     ipar[kernel.I_PARTICLE] = int(filt.kind == "particle")
+    core = np.array([group == "torso" for group in groups])
     arrays = (sides, pairs, pair_index, skeleton.mirror.astype(np.int64),
               skeleton.bones.astype(np.int64), pairs4, int(skeleton.root), q_joint, gate_joint,
-              fpar, ipar)
+              core, fpar, ipar)
     return {"arrays": arrays, "particles": _particle_scratch(config)}
 
 
