@@ -67,6 +67,8 @@ def _check(capsys, argv: list[str], files) -> None:
     capsys.readouterr()
     status = main(argv)
     err = capsys.readouterr().err
+    if isinstance(err, bytes):  # capsysbinary: standard output may be a binary recording
+        err = err.decode("utf-8", "replace")
     assert status in (0, 2), (argv, status, err)
     assert "Traceback" not in err and "internal error" not in err, (argv, err)
     if status == 2:
@@ -235,7 +237,7 @@ def test_calibrate_never_fails_unclearly(files, capsys, data):
 
 @fuzz(60)
 @given(data=st.data())
-def test_convert_info_and_eval_never_fail_unclearly(files, capsys, data):
+def test_convert_info_and_eval_never_fail_unclearly(files, capsysbinary, data):
     root, names = files
     inputs = data.draw(_inputs(names, [["rec"], ["cam1"], ["cam1", "cam2"]],
                                ["rec", "cam1", "cam2", "truth", "garbage", "cut", "missing",
@@ -265,4 +267,4 @@ def test_convert_info_and_eval_never_fail_unclearly(files, capsys, data):
     if command in ("convert", "info", "eval") and data.draw(st.booleans()):
         argv += ["--out-of-range", data.draw(st.sampled_from(["error", "drop", "x"])),
                  "--max-range", data.draw(_numbers(["20", "1", "0.1"]))]
-    _check(capsys, argv, files)
+    _check(capsysbinary, argv, files)
