@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from skelfuse.baselines import naive_average
 from skelfuse.calibrate import kabsch_calibration
+from skelfuse.evaluation.baselines import naive_average
+from skelfuse.fusion.fuser import fuse_recording
 from skelfuse.fusion.observe import frames_from_recording, observations
-from skelfuse.fusion.pipeline import fuse_recording
 from skelfuse.io import read_recording
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "azure_kinect_dual"

@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
+from skelfuse.fusion.fuser import Fuser
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
-from skelfuse.fusion.pipeline import Fuser
-from skelfuse.recording import CameraStream, Recording
+from skelfuse.model.recording import CameraStream, Recording
 from skelfuse.sim.simulate import simulate
 
 

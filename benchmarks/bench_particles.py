@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from skelfuse.baselines import baselines
+from skelfuse.evaluation.baselines import baselines
+from skelfuse.evaluation.metrics import evaluate, mpjpe_mm
 from skelfuse.fusion.config import FusionConfig
-from skelfuse.fusion.pipeline import Fuser, warm_up
-from skelfuse.metrics import evaluate, mpjpe_mm
+from skelfuse.fusion.fuser import Fuser
+from skelfuse.fusion.warmup import warm_up
 from skelfuse.sim.simulate import simulate
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

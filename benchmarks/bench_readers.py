@@ -22,7 +22,7 @@ from skelfuse.io.azure_csv import read as read_azure_csv
 from skelfuse.io.csv import read_csv
 from skelfuse.io.native import read_native, write_native
 from skelfuse.io.ntu import read_ntu
-from skelfuse.recording import CameraStream, Recording
+from skelfuse.model.recording import CameraStream, Recording
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

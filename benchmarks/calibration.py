@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from skelfuse.calibrate import calibrate, kabsch_calibration
-from skelfuse.geometry import invert, rotation_angle_deg
 from skelfuse.io import read_recording
-from skelfuse.recording import Recording
+from skelfuse.model.geometry import invert, rotation_angle_deg
+from skelfuse.model.recording import Recording
 from skelfuse.sim.chain import chain_motion
 from skelfuse.sim.simulate import simulate
 
@@ -55,9 +55,9 @@ def fused_mpjpe(recording: Recording, calibration) -> float:
     """MPJPE (mm) of the default fusion with ``calibration``, its output put on the world
     clock (a calibration's clock is its reference camera's) and aligned rigidly to the truth
     (its world is its own: floor and heading)."""
-    from skelfuse.fusion.pipeline import fuse_recording
-    from skelfuse.metrics import rigid_mpjpe_mm
-    from skelfuse.recording import PoseSequence
+    from skelfuse.evaluation.metrics import rigid_mpjpe_mm
+    from skelfuse.fusion.fuser import fuse_recording
+    from skelfuse.model.recording import PoseSequence
 
     fused = fuse_recording(recording, calibration)
     reference = calibration.extra.get("reference") or recording.camera_names[0]

@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from skelfuse.baselines import baselines
+from skelfuse.evaluation.baselines import baselines
+from skelfuse.evaluation.metrics import evaluate
 from skelfuse.fusion.config import RULES, FusionConfig
-from skelfuse.fusion.pipeline import fuse_recording
+from skelfuse.fusion.fuser import fuse_recording
 from skelfuse.fusion.smoothers import smooth_pose_sequence
-from skelfuse.metrics import evaluate
-from skelfuse.recording import PoseSequence
+from skelfuse.model.recording import PoseSequence
 from skelfuse.sim.simulate import simulate
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -49,7 +49,7 @@ def after(sequence: PoseSequence, seconds: float) -> PoseSequence:
 
 def on_frames_of(fused: PoseSequence, other: PoseSequence) -> PoseSequence:
     """``fused`` on ``other``'s ticks, and only on the joint-frames ``other`` estimates."""
-    from skelfuse.sync import match_frames, take_frames
+    from skelfuse.sync.match import match_frames, take_frames
 
     index = match_frames(fused.timestamps, other.timestamps)
     positions = take_frames(fused.positions, index)
@@ -59,7 +59,7 @@ def on_frames_of(fused: PoseSequence, other: PoseSequence) -> PoseSequence:
 
 def seen_by(recording, cameras: int) -> np.ndarray:
     """``(T,)`` truth frames where at least ``cameras`` cameras track 12 or more joints."""
-    from skelfuse.sync import match_frames
+    from skelfuse.sync.match import match_frames
 
     truth = recording.truth
     count = np.zeros(truth.timestamps.shape[0], np.int64)
@@ -74,7 +74,7 @@ def seen_by(recording, cameras: int) -> np.ndarray:
 def ratio_on(frames: np.ndarray, fused: PoseSequence, other: PoseSequence,
              truth: PoseSequence) -> float:
     """Fused MPJPE over ``other``'s on the truth ``frames`` both estimate (NaN if none)."""
-    from skelfuse.metrics import align_to_truth
+    from skelfuse.evaluation.metrics import align_to_truth
 
     a = np.linalg.norm(align_to_truth(fused, truth).positions - truth.positions, axis=-1)
     b = np.linalg.norm(align_to_truth(other, truth).positions - truth.positions, axis=-1)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from skelfuse.io import read_file, read_recording
-from skelfuse.recording import CameraStream
+from skelfuse.model.recording import CameraStream
 from skelfuse.sim.simulate import simulate
 from skelfuse.sim.validation import pair_disagreement, stream_jitter
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skelfuse.recording import CameraStream
+from skelfuse.model.recording import CameraStream
 
 #: ../shared/data beside the project root (CI lays it there, read-only).
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -57,7 +57,7 @@ def make_stream(
     rate: float = 30.0,
 ) -> CameraStream:
     """A small random stream with every body present and a mix of states."""
-    from skelfuse.skeletons import get_skeleton
+    from skelfuse.model.skeletons import get_skeleton
 
     sk = get_skeleton(skeleton)
     rng = np.random.default_rng(seed)
@@ -72,8 +72,8 @@ def make_stream(
 
 def best_camera_mpjpe(recording) -> float:
     """MPJPE (mm) of the recording's best single camera against its ground truth."""
-    from skelfuse.baselines import baselines
-    from skelfuse.metrics import evaluate
+    from skelfuse.evaluation.baselines import baselines
+    from skelfuse.evaluation.metrics import evaluate
 
     rows = {k: evaluate(v, recording.truth) for k, v in baselines(recording).items()}
     return next(r.mpjpe_mm for k, r in rows.items() if k.startswith("best camera"))
@@ -82,7 +82,7 @@ def best_camera_mpjpe(recording) -> float:
 def simulate_folder(tmp_path_factory, rig: str, *flags: str) -> Path:
     """``skelfuse simulate`` of the shipped clip on ``rig`` into a fresh folder (each camera
     exported as a CSV unless ``flags`` say otherwise); returns the folder."""
-    from skelfuse.cli import main
+    from skelfuse.commands.main import main
 
     out = tmp_path_factory.mktemp("sim") / "sim"
     assert main(["simulate", "--motion", "cmu_131_01", "--rig", rig, "-o", str(out),

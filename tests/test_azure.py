@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from conftest import assert_input_error
 from skelfuse.errors import InputError
 from skelfuse.io import azure_csv, azure_json, detect_format, read_file
-from skelfuse.skeletons import AZURE_KINECT
+from skelfuse.model.skeletons import AZURE_KINECT
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 AZURE = DATA / "azure_kinect_dual"

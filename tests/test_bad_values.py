@@ -17,16 +17,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import shared, simulate_folder
-from skelfuse.cli import MAX_SIMULATED_PEOPLE, main
+from skelfuse.commands.main import MAX_SIMULATED_PEOPLE, main
 from skelfuse.errors import InputError
+from skelfuse.evaluation.metrics import mpjpe_mm
 from skelfuse.fusion.config import BOUNDS, CHOICES, FusionConfig, load_config
-from skelfuse.fusion.pipeline import Fuser, fuse_recording
+from skelfuse.fusion.fuser import Fuser, fuse_recording
 from skelfuse.io import read_file
 from skelfuse.io.csv import read_csv, write_camera_csv
-from skelfuse.metrics import mpjpe_mm
-from skelfuse.recording import Recording
+from skelfuse.model.recording import Recording
+from skelfuse.model.skeletons import JOINT_GROUPS
 from skelfuse.sim.simulate import MAX_PEOPLE, simulate
-from skelfuse.skeletons import JOINT_GROUPS
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def test_a_configuration_with_a_byte_order_mark_loads(tmp_path):
 @pytest.mark.parametrize("flags, ignored", [
     (["--filter", "none", "--no-outliers"], "--no-outliers"),
     (["--filter", "holt", "--process-noise", "2"], "--process-noise"),
-    (["--filter", "one-euro", "--motion", "zv"], "--motion"),
+    (["--filter", "one-euro", "--motion-model", "zv"], "--motion-model"),
     (["--filter", "none", "--particles", "100"], "--particles"),
     (["--filter", "holt", "--smooth"], "--smooth"),
 ])
@@ -146,9 +146,9 @@ def test_the_cli_and_the_simulator_agree_on_how_many_people():
 
 
 def test_memory_is_checked_before_the_state_is_allocated(two_people, monkeypatch):
-    import skelfuse.memory
+    import skelfuse.fusion.memory
 
-    monkeypatch.setattr(skelfuse.memory, "available_bytes", lambda: 50 * 2**20)
+    monkeypatch.setattr(skelfuse.fusion.memory, "available_bytes", lambda: 50 * 2**20)
     config = FusionConfig().with_changes(filter={"kind": "particle"},
                                          particles={"count": 200_000})
     with pytest.raises(InputError, match=r"--particles 200,000 for 25 joints needs [0-9.]+ "

@@ -13,12 +13,12 @@ import pytest
 
 from conftest import SHARED_DATA, make_stream, shared
 from skelfuse.calibrate import calibrate, kabsch_calibration
-from skelfuse.calibration import read_calibration
 from skelfuse.errors import InputError
-from skelfuse.geometry import invert, rotation_angle_deg
 from skelfuse.io import read_recording
+from skelfuse.io.calibration import read_calibration
 from skelfuse.io.native import write_native
-from skelfuse.recording import CameraStream, Recording
+from skelfuse.model.geometry import invert, rotation_angle_deg
+from skelfuse.model.recording import CameraStream, Recording
 from skelfuse.sim.chain import chain_motion
 from skelfuse.sim.simulate import simulate
 
@@ -109,7 +109,7 @@ def test_the_world_is_levelled_on_the_floor(random_rig, random_rig_calibration):
 
 
 def test_the_quality_report_is_in_the_file_and_good_here(random_rig_calibration, tmp_path):
-    from skelfuse.calibration import read_calibration, write_calibration
+    from skelfuse.io.calibration import read_calibration, write_calibration
 
     path = tmp_path / "calib.json"
     write_calibration(random_rig_calibration, path)
@@ -284,7 +284,7 @@ def test_a_view_that_copies_another_is_left_out(random_rig):
 
 
 def test_synchronised_cameras_can_keep_their_timestamps(tmp_path):
-    from skelfuse.cli import main
+    from skelfuse.commands.main import main
 
     master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")
     sub = shared("azure_kinect_dual", "01_sub", "positions_3d.csv")
@@ -297,9 +297,9 @@ def test_synchronised_cameras_can_keep_their_timestamps(tmp_path):
 
 
 def test_eight_cameras_calibrate_from_the_body_and_fuse_as_with_their_true_poses():
-    from skelfuse.fusion.pipeline import fuse_recording
-    from skelfuse.metrics import rigid_mpjpe_mm
-    from skelfuse.recording import PoseSequence
+    from skelfuse.evaluation.metrics import rigid_mpjpe_mm
+    from skelfuse.fusion.fuser import fuse_recording
+    from skelfuse.model.recording import PoseSequence
 
     recording = simulate(chain_motion(_walks(), 30.0, seed=3), "ring:8", "kinect2", 3).recording
     cal = calibrate(recording)
@@ -319,7 +319,7 @@ def test_eight_cameras_calibrate_from_the_body_and_fuse_as_with_their_true_poses
 def test_calibrate_names_cameras_as_fuse_does(tmp_path, capsys):
     """A CSV names its camera itself: calibrate and fuse must both use that name, or the
     calibration they exchange does not fit (it once named them after the file stems)."""
-    from skelfuse.cli import main
+    from skelfuse.commands.main import main
     from skelfuse.io.csv import write_camera_csv
 
     recording = simulate(chain_motion(_walks(), 40.0, seed=2), "thesis-90", "kinect2",
@@ -339,7 +339,7 @@ def test_calibrate_names_cameras_as_fuse_does(tmp_path, capsys):
 
 def test_calibrate_takes_multi_camera_files(tmp_path, capsys):
     """A native recording and a CSV of several cameras calibrate as fuse reads them."""
-    from skelfuse.cli import main
+    from skelfuse.commands.main import main
     from skelfuse.io.csv import write_camera_csv
 
     recording = simulate(chain_motion(_walks(), 40.0, seed=4), "front-3", "kinect2",

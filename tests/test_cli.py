@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import make_stream, shared
-from skelfuse.cli import main
+from skelfuse.commands.main import main
 from skelfuse.io import read_file
 from skelfuse.io.csv import read_csv, write_camera_csv
 from skelfuse.io.ntu import write_ntu
@@ -25,11 +25,12 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 
 def test_help_imports_nothing_heavy():
     """``skelfuse --help`` must be instant: the CLI module may not import numpy or a stage."""
-    code = ("import sys; from skelfuse.cli import build_parser; build_parser(); "
+    code = ("import sys; from skelfuse.commands.main import build_parser; build_parser(); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in "
             "('numpy', 'scipy', 'numba', 'matplotlib', 'aiohttp') or m.startswith('skelfuse.')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "['skelfuse.cli']"
+    assert out.stdout.strip() == str(["skelfuse.commands", "skelfuse.commands.common",
+                                      "skelfuse.commands.main"])
     result = _run("--help")
     assert result.returncode == 0 and "info" in result.stdout and "convert" in result.stdout
 
@@ -152,7 +153,7 @@ def simulated(tmp_path_factory):
 
 @pytest.mark.parametrize("flags", [[], ["--filter", "none"], ["--filter", "holt"],
                                    ["--filter", "one-euro"], ["--smooth"],
-                                   ["--rule", "extended-best-camera", "--motion", "zv"],
+                                   ["--rule", "extended-best-camera", "--motion-model", "zv"],
                                    ["--no-constraints", "--no-outliers", "--process-noise", "2"]])
 def test_fuse_writes_the_output_layout_and_beats_the_best_camera(simulated, tmp_path, capsys,
                                                                   flags):

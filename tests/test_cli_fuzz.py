@@ -1,6 +1,7 @@
 """Fuzzing the command line: any flags and values give exit 0, or one clear line and exit 2.
 
-Every command is run in-process (``skelfuse.cli.main``) with arguments drawn by hypothesis:
+Every command is run in-process (``skelfuse.commands.main.main``) with arguments drawn by
+hypothesis:
 good values, values at and past the edges, non-numbers, non-finite numbers, huge integers,
 unknown names, inputs that are missing, damaged, the same file twice or a folder, and outputs
 that are inputs, folders, streams or in folders that do not exist. The contract:
@@ -20,7 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from skelfuse.cli import main
+from skelfuse.commands.main import main
 
 _counter = itertools.count()
 
@@ -71,8 +72,9 @@ def _check(capsys, argv: list[str], files) -> None:
         err = err.decode("utf-8", "replace")
     assert status in (0, 2), (argv, status, err)
     assert "Traceback" not in err and "internal error" not in err, (argv, err)
-    if status == 2:
-        assert len(err.strip().splitlines()) == 1, (argv, err)
+    if status == 2:  # one line for the error (after the note on a deprecated flag, if any)
+        lines = [line for line in err.strip().splitlines() if "is deprecated" not in line]
+        assert len(lines) == 1, (argv, err)
     assert _digests(root) == before, argv  # no input ever changes
 
 
@@ -95,7 +97,8 @@ def _names(good: list[str], bad: str):
 
 _FUSE_FLAGS = {
     "--filter": _names(["kalman", "particle", "none", "holt", "one-euro"], "kf"),
-    "--motion": _names(["cv", "zv", "constant-velocity", "zero-velocity"], "ca"),
+    "--motion-model": _names(["cv", "zv", "constant-velocity", "zero-velocity"], "ca"),
+    "--motion": _names(["cv", "zv"], "ca"),
     "--rule": _names(["covariance", "sequential", "average", "weighted-average",
                       "best-camera", "extended-best-camera"], "median"),
     "--process-noise": _numbers(["1", "0.5", "100", "0.001", "1e3"]),

@@ -8,8 +8,9 @@ import pytest
 from conftest import make_stream
 from skelfuse.errors import InputError
 from skelfuse.io import detect_format, read_file
-from skelfuse.io.csv import read_csv, write_camera_csv, write_fused_csv
-from skelfuse.recording import Recording
+from skelfuse.io.csv import read_csv, write_camera_csv
+from skelfuse.io.fused_csv import write_fused_csv
+from skelfuse.model.recording import Recording
 
 HEADER = "frame,time,body,joint,x,y,z,camera,state"
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from skelfuse.errors import InputError
-from skelfuse.figures import (
+from skelfuse.evaluation.figures import (
     ERROR_PER_JOINT_FILE,
     _bridge_gaps,
     plot_error_per_joint,
@@ -20,10 +20,10 @@ from skelfuse.figures import (
     readable_joint_name,
     write_report,
 )
-from skelfuse.metrics import evaluate
-from skelfuse.recording import PoseSequence
+from skelfuse.evaluation.metrics import evaluate
+from skelfuse.model.recording import PoseSequence
+from skelfuse.model.skeletons import KINECT_V1, KINECT_V2, joint_mapping
 from skelfuse.sim.procedural import animate_skeleton
-from skelfuse.skeletons import KINECT_V1, KINECT_V2, joint_mapping
 
 RATE = 30.0
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -223,10 +223,10 @@ def test_matplotlib_is_imported_only_when_a_figure_is_drawn(tmp_path):
     script = textwrap.dedent(f"""
         import sys
         import numpy as np
-        import skelfuse.cli
-        import skelfuse.figures as figures
-        from skelfuse.recording import PoseSequence
-        from skelfuse.skeletons import KINECT_V2
+        import skelfuse.commands.main
+        import skelfuse.evaluation.figures as figures
+        from skelfuse.model.recording import PoseSequence
+        from skelfuse.model.skeletons import KINECT_V2
         assert "matplotlib" not in sys.modules, "imported at module import"
         truth = PoseSequence(np.arange(3) / 30.0, np.zeros((3, 1, 25, 3)), np.array([0]),
                              KINECT_V2)

@@ -6,20 +6,20 @@ import numpy as np
 import pytest
 
 from conftest import best_camera_mpjpe, shared
-from skelfuse.baselines import baselines
-from skelfuse.calibration import Calibration, CameraCalibration
 from skelfuse.errors import InputError
+from skelfuse.evaluation.baselines import baselines
+from skelfuse.evaluation.metrics import evaluate
 from skelfuse.fusion.config import FusionConfig, defaults_toml, load_config
+from skelfuse.fusion.fuser import Fuser, fuse_recording
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
-from skelfuse.fusion.pipeline import Fuser, fuse_recording
-from skelfuse.metrics import evaluate
-from skelfuse.recording import PoseSequence, Recording
+from skelfuse.model.calibration import Calibration, CameraCalibration
+from skelfuse.model.recording import PoseSequence, Recording
+from skelfuse.model.skeletons import KINECT_V2
 from skelfuse.sim.camera import simulate_camera
 from skelfuse.sim.procedural import animate_skeleton
 from skelfuse.sim.rigs import make_rig
 from skelfuse.sim.sensors import get_sensor
 from skelfuse.sim.simulate import simulate
-from skelfuse.skeletons import KINECT_V2
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def _world_times(recording: Recording, stream) -> np.ndarray:
 
 
 def _truth_at(recording: Recording, times: np.ndarray) -> np.ndarray:
-    from skelfuse.sync import match_frames
+    from skelfuse.sync.match import match_frames
 
     index = match_frames(recording.truth.timestamps, times)
     out = recording.truth.positions[np.clip(index, 0, None), 0]

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from conftest import shared
+from skelfuse.evaluation.metrics import evaluate
 from skelfuse.fusion.config import FusionConfig
-from skelfuse.fusion.pipeline import fuse_recording
-from skelfuse.metrics import evaluate
-from skelfuse.recording import Recording
+from skelfuse.fusion.fuser import fuse_recording
+from skelfuse.model.recording import Recording
+from skelfuse.model.skeletons import KINECT_V2
 from skelfuse.sim.sensors import get_sensor
 from skelfuse.sim.simulate import simulate
-from skelfuse.skeletons import KINECT_V2
 
 HEAD = KINECT_V2.index("Head")
 
@@ -45,7 +45,7 @@ def _shift(recording: Recording, name: str, joint: int, world_shift, when) -> No
 
 def _head_error(recording: Recording, config: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
     """Fused head minus the true head, ``(T, 3)`` metres, and the fused ticks' times."""
-    from skelfuse.sync import match_frames
+    from skelfuse.sync.match import match_frames
 
     fused = fuse_recording(recording, config=config)
     index = match_frames(recording.truth.timestamps, fused.timestamps)

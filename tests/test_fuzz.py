@@ -43,8 +43,8 @@ from skelfuse.io import FORMATS, azure_csv, azure_json, detect_format, nwucla, r
 from skelfuse.io.csv import read_csv, write_camera_csv
 from skelfuse.io.native import read_native, write_native
 from skelfuse.io.ntu import read_ntu
-from skelfuse.recording import CameraStream, Recording, assign_slots
-from skelfuse.skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2
+from skelfuse.model.recording import CameraStream, Recording, assign_slots
+from skelfuse.model.skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2
 
 #: ``read_file`` with no range limit: these tests are of the readers, which read any finite
 #: value exactly; the range a command holds joints to is tested in test_safety.py.

@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA, shared
+from skelfuse.commands.fuse import fuse_files
 from skelfuse.errors import InputError
-from skelfuse.fusion import offline, pipeline
+from skelfuse.fusion import fuser as pipeline
+from skelfuse.fusion import offline
 from skelfuse.fusion.config import FusionConfig
-from skelfuse.fusion.files import fuse_files
 from skelfuse.io import read_file, read_recording
-from skelfuse.io.csv import write_fused_csv
+from skelfuse.io.fused_csv import write_fused_csv
 from skelfuse.io.native import write_native
 from skelfuse.io.source import open_recording
 from skelfuse.sim.simulate import simulate

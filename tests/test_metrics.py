@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from skelfuse.baselines import (
+from skelfuse.errors import InputError
+from skelfuse.evaluation.baselines import (
     NAIVE_AVERAGE,
     WEIGHTED_AVERAGE,
     WINNER_TAKES_ALL,
@@ -17,15 +18,15 @@ from skelfuse.baselines import (
     naive_average,
     nearest_bodies,
 )
-from skelfuse.calibration import Calibration, CameraCalibration
-from skelfuse.errors import InputError
+from skelfuse.evaluation.metrics import align_to_truth, evaluate, mpjpe_mm
+from skelfuse.evaluation.report import evaluate_files, format_table, read_estimate
 from skelfuse.io import read_file, write
-from skelfuse.io.csv import write_camera_csv, write_fused_csv
+from skelfuse.io.csv import write_camera_csv
+from skelfuse.io.fused_csv import write_fused_csv
 from skelfuse.io.native import write_native
-from skelfuse.metrics import align_to_truth, evaluate, mpjpe_mm
-from skelfuse.recording import CameraStream, PoseSequence, Recording
-from skelfuse.report import evaluate_files, format_table, read_estimate
-from skelfuse.skeletons import KINECT_V1, KINECT_V2, joint_mapping, map_joints
+from skelfuse.model.calibration import Calibration, CameraCalibration
+from skelfuse.model.recording import CameraStream, PoseSequence, Recording
+from skelfuse.model.skeletons import KINECT_V1, KINECT_V2, joint_mapping, map_joints
 
 RATE = 30.0
 #: Mean length of a 3D Gaussian error of per-axis std sigma is sigma * 2 sqrt(2 / pi).

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from conftest import make_stream
-from skelfuse.calibration import Calibration, CameraCalibration
 from skelfuse.errors import InputError
 from skelfuse.io import detect_format, read_file, write
 from skelfuse.io.native import read_native, write_native
-from skelfuse.recording import PoseSequence, Recording
+from skelfuse.model.calibration import Calibration, CameraCalibration
+from skelfuse.model.recording import PoseSequence, Recording
 
 
 def _recording() -> Recording:

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from conftest import assert_input_error
 from skelfuse.io import detect_format, nwucla, read_file
-from skelfuse.skeletons import KINECT_V1
+from skelfuse.model.skeletons import KINECT_V1
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 NW_UCLA = DATA / "nw_ucla"

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import make_stream, shared, simulate_folder
-from skelfuse.cli import main
+from skelfuse.commands.main import main
 from skelfuse.errors import InputError
 from skelfuse.io.atomic import atomic_open, is_stream
 from skelfuse.io.csv import read_csv, write_camera_csv

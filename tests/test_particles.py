@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from conftest import best_camera_mpjpe
-from skelfuse.cli import main
+from skelfuse.commands.main import main
+from skelfuse.evaluation.metrics import mpjpe_mm
 from skelfuse.fusion import draws
 from skelfuse.fusion import particles as pf
 from skelfuse.fusion.config import FusionConfig
-from skelfuse.fusion.kalman import predict
+from skelfuse.fusion.fuser import Fuser, fuse_recording
+from skelfuse.fusion.kernel.kalman import predict
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
-from skelfuse.fusion.pipeline import Fuser, fuse_recording
-from skelfuse.metrics import mpjpe_mm
 from skelfuse.sim.simulate import simulate
 
 PARTICLE = {"filter": {"kind": "particle"}}

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA, shared
+from skelfuse.evaluation.summary import describe_recording, sync_report
 from skelfuse.io import read_file, read_recording, write
 from skelfuse.io.csv import read_csv
 from skelfuse.io.native import read_native
-from skelfuse.recording import Recording
-from skelfuse.skeletons import get_skeleton
-from skelfuse.summary import describe_recording, sync_report
+from skelfuse.model.recording import Recording
+from skelfuse.model.skeletons import get_skeleton
 
 
 def _position_files() -> list[str]:

@@ -9,16 +9,16 @@ import pytest
 
 from conftest import SHARED_DATA, shared
 from skelfuse.errors import InputError
-from skelfuse.sim.bvh import forward_kinematics, parse_bvh, read_bvh
-from skelfuse.sim.retarget import MotionClip, load_motion, retarget, shipped_clips
-from skelfuse.sim.roles import find_roles, name_role
-from skelfuse.skeletons import (
+from skelfuse.model.skeletons import (
     AZURE_KINECT,
     KINECT_V1,
     KINECT_V2,
     SkeletonDefinition,
     get_skeleton,
 )
+from skelfuse.sim.bvh import forward_kinematics, parse_bvh, read_bvh
+from skelfuse.sim.retarget import MotionClip, load_motion, retarget, shipped_clips
+from skelfuse.sim.roles import find_roles, name_role
 
 SKELETONS = ("kinect_v2", "kinect_v1", "azure_kinect")
 

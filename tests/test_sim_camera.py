@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from skelfuse.model.skeletons import KINECT_V2
 from skelfuse.sim.camera import ar1_noise, simulate_camera
 from skelfuse.sim.procedural import animate_skeleton
 from skelfuse.sim.rigs import make_rig
 from skelfuse.sim.sensors import get_sensor
-from skelfuse.skeletons import KINECT_V2
 
 
 def _actor(frames: int = 120, turn: float = 0.0):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import shared
-from skelfuse.calibration import read_calibration
-from skelfuse.cli import main
+from skelfuse.commands.main import main
 from skelfuse.errors import InputError
 from skelfuse.io import read_file, read_recording
+from skelfuse.io.calibration import read_calibration
 from skelfuse.io.csv import read_csv
 from skelfuse.sim.rigs import PRESETS, make_rig
 from skelfuse.sim.simulate import simulate
@@ -147,7 +147,7 @@ def test_simulate_and_eval_run_on_every_clip(tmp_path, clip):
     motion = clip if clip == "cmu_131_01" else str(shared(clip))
     out = tmp_path / "sim"
     assert main(["simulate", "--motion", motion, "--rig", "front-3", "-o", str(out)]) == 0
-    from skelfuse.report import evaluate_files
+    from skelfuse.evaluation.report import evaluate_files
 
     table = evaluate_files(None, out / "recording.skf")
     best = next(line for line in table.splitlines() if line.startswith("best camera"))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from skelfuse.errors import InputError
-from skelfuse.skeletons import (
+from skelfuse.model.skeletons import (
     AZURE_KINECT,
     KINECT_V1,
     KINECT_V2,

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from skelfuse.evaluation.metrics import evaluate
 from skelfuse.fusion.smoothers import (
     HOLT_PRESETS,
     HoltParameters,
@@ -25,9 +26,8 @@ from skelfuse.fusion.smoothers import (
     smooth_pose_sequence,
     smooth_sequence,
 )
-from skelfuse.metrics import evaluate
-from skelfuse.recording import PoseSequence
-from skelfuse.skeletons import KINECT_V2
+from skelfuse.model.recording import PoseSequence
+from skelfuse.model.skeletons import KINECT_V2
 
 RATE = 30.0
 NOISE_M = 0.01

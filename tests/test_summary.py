@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from conftest import make_stream
-from skelfuse.recording import Recording
-from skelfuse.summary import describe_camera, sync_report
+from skelfuse.evaluation.summary import describe_camera, sync_report
+from skelfuse.model.recording import Recording
 
 
 def _pair(shift_b: float, rate_b: float = 30.0, frames_b: int = 60) -> dict:

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skelfuse.sync import NO_FRAME, match_frames, median_period, take_frames
+from skelfuse.sync.match import NO_FRAME, match_frames, median_period, take_frames
 
 RATE = 30.0
 

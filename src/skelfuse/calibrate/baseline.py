@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Calibration, CameraCalibration
 from ..errors import InputError
-from ..geometry import robust_rigid_fit
-from ..recording import STATE_TRACKED, CameraStream, Recording
-from ..sync import match_frames
+from ..model.calibration import Calibration, CameraCalibration
+from ..model.geometry import robust_rigid_fit
+from ..model.recording import STATE_TRACKED, CameraStream, Recording
+from ..sync.match import match_frames
 
 __all__ = ["kabsch_calibration"]
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..skeletons import SkeletonDefinition
+from ..model.skeletons import SkeletonDefinition
 
 __all__ = ["Floor", "fit_floor", "world_frame"]
 

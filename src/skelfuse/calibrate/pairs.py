@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import robust_rigid_fit
+from ..model.geometry import robust_rigid_fit
 
 __all__ = ["PairFit", "batched_kabsch", "fit_pair", "frame_residuals", "pair_residual",
            "row_median"]

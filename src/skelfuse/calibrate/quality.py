@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..skeletons import JOINT_GROUPS, SkeletonDefinition
+from ..model.skeletons import JOINT_GROUPS, SkeletonDefinition
 from .refine import Refined
 
 __all__ = ["assess", "format_report"]

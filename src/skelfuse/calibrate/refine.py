@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import apply, invert
+from ..model.geometry import apply, invert
 from .pairs import batched_kabsch, row_median
 
 __all__ = ["Refined", "refine_rig"]

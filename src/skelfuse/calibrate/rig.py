@@ -23,19 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration import Calibration, CameraCalibration
 from ..errors import InputError
-from ..geometry import compose, invert
-from ..recording import Recording
+from ..model.calibration import Calibration, CameraCalibration
+from ..model.geometry import compose, invert
+from ..model.recording import Recording
 from .floor import fit_floor, world_frame
-from .pairs import (
-    FRAME_THRESHOLD,
-    PairFit,
-    fit_pair,
-    frame_residuals,
-    pair_residual,
-    row_median,
-)
+from .pairs import FRAME_THRESHOLD, PairFit, fit_pair, frame_residuals, pair_residual, row_median
 from .quality import assess
 from .refine import refine_rig
 from .timing import candidate_offsets, consistent_offsets

@@ -15,10 +15,10 @@ from os import PathLike, fspath
 
 import numpy as np
 
-from ..calibration import Calibration
 from ..errors import InputError
 from ..io.source import RecordingSource, StreamSource, open_recording
-from ..recording import MAX_RANGE_M
+from ..model.calibration import Calibration
+from ..model.recording import MAX_RANGE_M
 from .rig import calibrate
 
 __all__ = ["SAMPLE_SECONDS", "WINDOW_SECONDS", "calibrate_files", "calibrate_source",

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..recording import STATE_TRACKED, CameraStream
-from ..skeletons import SkeletonDefinition
-from ..sync import median_period
+from ..model.recording import STATE_TRACKED, CameraStream
+from ..model.skeletons import SkeletonDefinition
+from ..sync.match import median_period
 
 __all__ = ["Grid", "Track", "main_track", "on_grid"]
 

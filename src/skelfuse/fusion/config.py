@@ -16,8 +16,8 @@ from types import MappingProxyType
 from typing import Any
 
 from ..errors import InputError
-from ..skeletons import JOINT_GROUPS
-from ..skeletons import group_values as _groups
+from ..model.skeletons import JOINT_GROUPS
+from ..model.skeletons import group_values as _groups
 
 __all__ = [
     "BOUNDS",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .config import RESAMPLERS  # their order is the kernels' code: 0 systematic ...
+from .config import RESAMPLERS
 
 __all__ = ["RESAMPLERS", "fill_normals", "normal", "resample", "seed_states", "uniform"]
 

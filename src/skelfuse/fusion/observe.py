@@ -17,18 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration import Calibration
 from ..errors import InputError
-from ..recording import (
-    NOMINAL_RATE_HZ,
-    STATE_INFERRED,
-    STATE_TRACKED,
-    Recording,
-)
-from ..skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
-from ..sync import match_frames, median_period
+from ..model.calibration import Calibration
+from ..model.frames import CameraFrame
+from ..model.recording import NOMINAL_RATE_HZ, STATE_INFERRED, STATE_TRACKED, Recording
+from ..model.skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
+from ..sync.match import match_frames, median_period
 from .config import FusionConfig, ObservationConfig
-from .glitches import far_joints
+from .kernel.glitches import far_joints
 
 __all__ = [
     "CameraFrame",
@@ -42,25 +38,6 @@ __all__ = [
     "observations",
     "tick_grid",
 ]
-
-
-@dataclass
-class CameraFrame:
-    """One camera's report at one tick (the live hub hands these to ``Fuser.step``).
-
-    Attributes
-    ----------
-    positions:
-        ``(B, J_c, 3)`` metres in the camera frame, NaN where absent.
-    states:
-        ``(B, J_c)`` uint8 tracking states.
-    body_ids:
-        ``(B,)`` int64 body ids, -1 for an empty slot.
-    """
-
-    positions: np.ndarray
-    states: np.ndarray
-    body_ids: np.ndarray
 
 
 @dataclass

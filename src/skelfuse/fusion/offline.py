@@ -1,6 +1,6 @@
 """What offline fusion adds after the tick loop, a chunk of ticks at a time.
 
-:meth:`~skelfuse.fusion.pipeline.Fuser.chunks` runs the compiled tick loop over a recording a
+:meth:`~skelfuse.fusion.fuser.Fuser.chunks` runs the compiled tick loop over a recording a
 chunk of ticks at a time, its state carried from chunk to chunk, and hands each chunk to a
 :class:`PostProcess`, which turns the loop's per-tick output into the estimates ``run``
 returns and ``skelfuse fuse`` writes:
@@ -14,7 +14,7 @@ returns and ``skelfuse fuse`` writes:
 
 Chunks are :class:`FusedChunk` objects in the tick loop's slot layout; :class:`PoseCollector`
 gathers them into a :class:`~skelfuse.recording.PoseSequence` with one column per person in
-order of first appearance, the layout :func:`~skelfuse.io.csv.FusedCsvWriter` also writes.
+order of first appearance, the layout :func:`~skelfuse.io.fused_csv.FusedCsvWriter` also writes.
 Recordings shorter than a smoothing window give exactly what one pass over all ticks gives;
 without ``--smooth``, recordings of any length do.
 """
@@ -22,12 +22,11 @@ without ``--smooth``, recordings of any length do.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..recording import PoseSequence
-from ..skeletons import SkeletonDefinition
+from ..model.frames import FusedChunk, PersonOrder, PoseCollector
+from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
 from .observe import drop_impossible
 
@@ -40,68 +39,6 @@ SMOOTH_WINDOW = 1800
 #: Ticks past the end of what it emits that each window reaches: the smoother's gain decays
 #: within a few frames, so 10 s leaves the emitted estimates as a whole pass would have them.
 SMOOTH_LOOKAHEAD = 300
-
-
-@dataclass
-class FusedChunk:
-    """Fused estimates of consecutive ticks, in the tick loop's person slots.
-
-    Attributes
-    ----------
-    times:
-        ``(K,)`` seconds, world clock.
-    positions:
-        ``(K, S, J, 3)`` metres, world frame; NaN where a joint or slot has no estimate.
-    ids:
-        ``(K, S)`` int64 person id in each slot, -1 where none.
-    """
-
-    times: np.ndarray
-    positions: np.ndarray
-    ids: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.times.shape[0])
-
-
-class PersonOrder:
-    """Each person's rank in order of first appearance (ticks in order, slots in order
-    within a tick): the column order of the fused output."""
-
-    def __init__(self) -> None:
-        self.rank: dict[int, int] = {}
-
-    def update(self, ids: np.ndarray) -> None:
-        for person in ids[ids >= 0].tolist():
-            if person not in self.rank:
-                self.rank[person] = len(self.rank)
-
-
-class PoseCollector:
-    """Gathers chunks into one :class:`PoseSequence` (one column per person)."""
-
-    def __init__(self, skeleton: SkeletonDefinition) -> None:
-        self.skeleton = skeleton
-        self.chunks: list[FusedChunk] = []
-        self.order = PersonOrder()
-
-    def add(self, chunk: FusedChunk) -> None:
-        self.order.update(chunk.ids)
-        self.chunks.append(chunk)
-
-    def sequence(self) -> PoseSequence:
-        ranks = self.order.rank
-        ticks = sum(len(c) for c in self.chunks)
-        positions = np.full((ticks, len(ranks), self.skeleton.n_joints, 3), np.nan)
-        start = 0
-        for chunk in self.chunks:
-            k, s = np.nonzero(chunk.ids >= 0)
-            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
-            positions[start + k, columns] = chunk.positions[k, s]
-            start += len(chunk)
-        times = (np.concatenate([c.times for c in self.chunks]) if self.chunks
-                 else np.zeros(0))
-        return PoseSequence(times, positions, np.array(list(ranks), np.int64), self.skeleton)
 
 
 class PostProcess:
@@ -263,7 +200,7 @@ def constrain_sequence(positions: np.ndarray, ids: np.ndarray, skeleton: Skeleto
     frame goes through the kernel's own correction
     (:func:`~skelfuse.fusion.bones.constrain_bones`) with both ends of a bone weighted
     equally."""
-    from .bones import constrain_bones
+    from .kernel.bones import constrain_bones
 
     out = positions.copy()
     bones = skeleton.bones.astype(np.int64)

@@ -1,7 +1,7 @@
 """The particle filter (thesis §2.7, §3.2.6): a cloud of particles per joint, batched over
 joints and compiled with numba.
 
-The fusion kernel (:func:`~skelfuse.fusion.kernel.fuse_ticks`) runs the same association,
+The fusion kernel (:func:`~skelfuse.fusion.kernel.ticks.fuse_ticks`) runs the same association,
 labels, observation model, update rules and gating for every filter; each tick it hands this
 module one fused Gaussian measurement per joint, ``z`` ``(3,)`` metres (world frame) with its
 information matrix ``R⁻¹`` ``(3, 3)``: the product of the kept cameras' Gaussian
@@ -40,9 +40,9 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from .config import ESTIMATORS  # their order is the kernels' code: 0 mean, 1 mode
+from .config import ESTIMATORS
 from .draws import RESAMPLERS, fill_normals, normal, resample, seed_states
-from .kalman import inverse3, update
+from .kernel.kalman import inverse3, update
 
 __all__ = ["ESTIMATORS", "RESAMPLERS", "advance_person", "follow_moves", "seed_states",
            "swap_clouds"]

@@ -28,7 +28,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from ..recording import STATE_INFERRED, STATE_NOT_TRACKED, PoseSequence
+from ..model.recording import STATE_INFERRED, STATE_NOT_TRACKED, PoseSequence
 
 __all__ = [
     "HOLT_PRESETS",

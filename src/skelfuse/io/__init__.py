@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from os import PathLike, fspath
 
 from ..errors import InputError
-from ..recording import MAX_RANGE_M, CameraStream, Recording, limit_range
+from ..model.recording import MAX_RANGE_M, CameraStream, Recording, limit_range
 
 __all__ = ["FORMATS", "detect_format", "distinct_inputs", "parse_input", "read_file",
            "read_recording", "write"]
@@ -97,7 +97,7 @@ def read_file(path: str | PathLike[str], name: str | None = None, *,
             stream = result.streams()[0].renamed(name)
             calibration = result.calibration
             if calibration is not None and old in calibration.cameras:
-                from ..calibration import Calibration
+                from ..model.calibration import Calibration
 
                 calibration = Calibration({name: calibration.cameras[old]},
                                           calibration.floor_normal, calibration.floor_d,

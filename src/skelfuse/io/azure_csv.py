@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..recording import (
+from ..model.recording import (
     MAX_RANGE_M,
     STATE_TRACKED,
     CameraStream,
@@ -42,7 +42,7 @@ from ..recording import (
     beyond_range,
     range_error,
 )
-from ..skeletons import AZURE_KINECT
+from ..model.skeletons import AZURE_KINECT
 from ._text import first_unparsable, int64, int64_column
 from .azure_json import CONFIDENCE_TO_STATE, azure_to_camera
 from .source import StreamSource, checked_reader

@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import STATE_TRACKED, CameraStream, assign_slots
-from ..skeletons import AZURE_KINECT
+from ..model.recording import STATE_TRACKED, CameraStream, assign_slots
+from ..model.skeletons import AZURE_KINECT
 from ._text import json_top_level_keys, load_json
 
 __all__ = [

@@ -28,13 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..recording import STATE_TRACKED, CameraStream, assign_slots
-from ..skeletons import SkeletonDefinition, skeleton_for_joint_names
+from ..model.recording import STATE_TRACKED, CameraStream, assign_slots
+from ..model.skeletons import SkeletonDefinition, skeleton_for_joint_names
 from ._text import first_unparsable, int64, int64_column
 from .atomic import atomic_open
 
-__all__ = ["FusedCsvWriter", "index", "read", "read_csv", "sniff", "write_camera_csv",
-           "write_fused_csv"]
+__all__ = ["CAMERA_COLUMNS", "REQUIRED", "index", "read", "read_csv", "sniff",
+           "write_camera_csv"]
 
 REQUIRED = ("frame", "time", "body", "joint", "x", "y", "z")
 CAMERA_COLUMNS = (*REQUIRED, "camera", "state")
@@ -326,111 +326,6 @@ def write_camera_csv(streams: Sequence[CameraStream], path: str | PathLike[str])
                         f"{stream.name},{states[j]}\n"
                         for j in np.flatnonzero(finite[t, b]).tolist()
                     ))
-
-
-def write_fused_csv(
-    path: str | PathLike[str],
-    timestamps: np.ndarray,
-    positions_world: np.ndarray,
-    person_ids: np.ndarray,
-    joint_names: Sequence[str],
-) -> int:
-    """Write fused skeletons in the output CSV layout (atomically); returns the frames
-    written (frames with at least one joint).
-
-    Parameters
-    ----------
-    timestamps:
-        ``(T,)`` seconds on the world clock.
-    positions_world:
-        ``(T, P, J, 3)`` metres in the world frame; NaN joints are left out.
-    person_ids:
-        ``(P,)`` stable person ids.
-    joint_names:
-        ``J`` names.
-    """
-    from ..fusion.offline import FusedChunk
-
-    positions_world = np.asarray(positions_world, dtype=np.float64)
-    ids = np.broadcast_to(np.asarray(person_ids, np.int64), positions_world.shape[:2])
-    with FusedCsvWriter(path, joint_names) as writer:
-        writer.write(FusedChunk(np.asarray(timestamps, np.float64), positions_world, ids))
-    return writer.frames_written
-
-
-class FusedCsvWriter:
-    """Writes fused estimates to the output CSV layout as they come, a chunk at a time.
-
-    Use as a context manager: the file appears, whole, when the block ends without an
-    exception (:func:`~skelfuse.io.atomic.atomic_open`); standard output and FIFOs are
-    streamed to. ``write`` takes :class:`~skelfuse.fusion.offline.FusedChunk` objects in
-    tick order; frames are numbered from 0 and, within a frame, people follow their order of
-    first appearance. Joints positioned to the micrometre, times to the microsecond.
-
-    Attributes
-    ----------
-    ticks:
-        Frames received.
-    frames_written:
-        Frames that had at least one joint to write.
-    rows:
-        Joint rows written.
-    people:
-        Distinct person ids written.
-    """
-
-    def __init__(self, path: str | PathLike[str], joint_names: Sequence[str]) -> None:
-        from ..fusion.offline import PersonOrder
-
-        self.path = fspath(path)
-        self.joint_names = [f"{name}," for name in joint_names]
-        self.order = PersonOrder()
-        self.ticks = self.frames_written = self.rows = 0
-        self._written: set[int] = set()
-        self._context = None
-        self._file = None
-
-    @property
-    def people(self) -> int:
-        return len(self._written)
-
-    def __enter__(self) -> FusedCsvWriter:
-        self._context = atomic_open(self.path, "w", encoding="utf-8", newline="\n")
-        self._file = self._context.__enter__()
-        self._file.write(",".join(REQUIRED) + "\n")
-        return self
-
-    def __exit__(self, *exc) -> bool:
-        return bool(self._context.__exit__(*exc))
-
-    def write(self, chunk) -> None:
-        """Append the frames of ``chunk`` (positions ``(K, S, J, 3)`` metres, world frame;
-        person ids ``(K, S)``, -1 for an empty slot)."""
-        self.order.update(chunk.ids)
-        rank = self.order.rank
-        finite = np.isfinite(chunk.positions).all(axis=-1)
-        names = self.joint_names
-        lines = []
-        for k in range(len(chunk)):
-            slots = [s for s in np.flatnonzero(chunk.ids[k] >= 0).tolist()
-                     if finite[k, s].any()]
-            if not slots:
-                continue
-            slots.sort(key=lambda s: rank[int(chunk.ids[k, s])])
-            frame = self.ticks + k
-            # %-formatting: twice as fast as f-strings with format specs, the same digits
-            stamp = "%d,%.6f," % (frame, chunk.times[k])  # noqa: UP031
-            for s in slots:
-                person = int(chunk.ids[k, s])
-                self._written.add(person)
-                base = f"{stamp}{person},"
-                xyz = chunk.positions[k, s].tolist()
-                for j in np.flatnonzero(finite[k, s]).tolist():
-                    lines.append("%s%s%.6f,%.6f,%.6f\n" % (base, names[j], *xyz[j]))  # noqa: UP031
-            self.frames_written += 1
-        self.rows += len(lines)
-        self.ticks += len(chunk)
-        self._file.write("".join(lines))
 
 
 def index(path: str, name: str | None = None, **options) -> list:

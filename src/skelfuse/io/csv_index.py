@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..recording import MAX_RANGE_M, assign_slots, beyond_range, limit_range
+from ..model.recording import MAX_RANGE_M, assign_slots, beyond_range, limit_range
 from .csv import Rows, build_stream, parse_header, parse_rows, read_csv, skeleton_of, split_lines
 from .source import StreamSource, checked_reader
 

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import (
+from ..model.recording import (
     MAX_RANGE_M,
     CameraStream,
     PoseSequence,
@@ -171,7 +171,7 @@ def read_native(path: str | PathLike[str]) -> Recording:
 
 
 def _read(archive: zipfile.ZipFile, path: str) -> Recording:
-    from ..calibration import Calibration
+    from ..model.calibration import Calibration
 
     manifest = _manifest(archive, path)
     streams = []
@@ -218,7 +218,7 @@ def index(path: str, name: str | None = None, *, max_range: float = MAX_RANGE_M,
     :func:`read_native` checks them whole. A recording with deflated members cannot be read
     in ranges and is read whole.
     """
-    from ..calibration import Calibration
+    from ..model.calibration import Calibration
     from .source import RecordingSource, checked_reader
 
     path = fspath(path)
@@ -265,7 +265,7 @@ _CHECK_FRAMES = 4096
 def _indexed_camera(archive: zipfile.ZipFile, path: str, k: int, entry: Any,
                     max_range: float, policy: str):
     """Camera ``k`` of an uncompressed recording as a source reading from the file."""
-    from ..skeletons import get_skeleton
+    from ..model.skeletons import get_skeleton
     from .source import StreamSource
 
     if not isinstance(entry, dict):

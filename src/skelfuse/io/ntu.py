@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..recording import NOMINAL_RATE_HZ, CameraStream, assign_slots
-from ..skeletons import KINECT_V2
+from ..model.recording import NOMINAL_RATE_HZ, CameraStream, assign_slots
+from ..model.skeletons import KINECT_V2
 from ._text import first_unparsable
 from .atomic import atomic_open
 

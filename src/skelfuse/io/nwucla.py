@@ -27,14 +27,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import (
+from ..model.recording import (
     NOMINAL_RATE_HZ,
     STATE_NOT_TRACKED,
     STATE_TRACKED,
     CameraStream,
     assign_slots,
 )
-from ..skeletons import KINECT_V1
+from ..model.skeletons import KINECT_V1
 from ._text import json_top_level_keys, load_json
 
 __all__ = ["read", "sniff"]

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..recording import MAX_RANGE_M, CameraStream, Recording, limit_range
-from ..skeletons import SkeletonDefinition
+from ..model.recording import MAX_RANGE_M, CameraStream, Recording, limit_range
+from ..model.skeletons import SkeletonDefinition
 
 __all__ = ["STREAM_BYTES", "RecordingSource", "StreamSource", "open_recording"]
 

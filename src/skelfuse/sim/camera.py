@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..recording import STATE_INFERRED, STATE_NOT_TRACKED, STATE_TRACKED, CameraStream
-from ..skeletons import SkeletonDefinition
+from ..model.recording import STATE_INFERRED, STATE_NOT_TRACKED, STATE_TRACKED, CameraStream
+from ..model.skeletons import SkeletonDefinition
 from .sensors import ErrorModel, SensorModel
 
 __all__ = ["CAPSULE_RADIUS", "ar1_noise", "occluded", "simulate_camera", "smooth_noise"]

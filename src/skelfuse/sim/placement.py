@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..skeletons import KINECT_V2, SkeletonDefinition, joint_mapping, map_joints
+from ..model.skeletons import KINECT_V2, SkeletonDefinition, joint_mapping, map_joints
 from .roles import SIDES, BvhRoles
 
 __all__ = ["PLACERS", "THUMB_ANGLE", "Body", "horizontal_unit", "place_joints", "unit"]

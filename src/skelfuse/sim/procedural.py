@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeletons import SkeletonDefinition
+from ..model.skeletons import SkeletonDefinition
 
 __all__ = ["animate_skeleton"]
 

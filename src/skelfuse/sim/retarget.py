@@ -40,10 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..skeletons import (
-    SkeletonDefinition,
-    get_skeleton,
-)
+from ..model.skeletons import SkeletonDefinition, get_skeleton
 from .bvh import BvhMotion, global_transforms, read_bvh
 from .placement import Body, horizontal_unit, place_joints
 from .roles import SIDES, BvhRoles, find_roles

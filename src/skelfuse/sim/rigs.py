@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import transform
+from ..model.geometry import transform
 
 __all__ = ["PRESETS", "look_at", "make_rig"]
 

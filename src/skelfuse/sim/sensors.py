@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 from ..errors import InputError
-from ..skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2, SkeletonDefinition
-from ..skeletons import group_values as _groups
+from ..model.skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2, SkeletonDefinition
+from ..model.skeletons import group_values as _groups
 
 __all__ = ["SENSORS", "ErrorModel", "SensorModel", "get_sensor"]
 

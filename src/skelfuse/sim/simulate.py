@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration import Calibration, CameraCalibration, write_calibration
 from ..errors import InputError
-from ..recording import CameraStream, PoseSequence, Recording
+from ..io.calibration import write_calibration
+from ..model.calibration import Calibration, CameraCalibration
+from ..model.recording import CameraStream, PoseSequence, Recording
 from .camera import simulate_camera
 from .rigs import make_rig
 from .sensors import ErrorModel, get_sensor
@@ -268,7 +269,8 @@ def _check_folder(output: str, motion, overwrite: bool) -> str:
 
 def _write_simulation(result: SimulationResult, folder: str, export: str | None) -> list[str]:
     """Write a simulation's files into ``folder``; returns their names."""
-    from ..io.csv import write_camera_csv, write_fused_csv
+    from ..io.csv import write_camera_csv
+    from ..io.fused_csv import write_fused_csv
     from ..io.native import write_native
     from ..io.ntu import write_ntu
 

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry import apply, robust_rigid_fit
-from ..recording import STATE_TRACKED, CameraStream
-from ..sync import match_frames
+from ..model.geometry import apply, robust_rigid_fit
+from ..model.recording import STATE_TRACKED, CameraStream
+from ..sync.match import match_frames
 
 __all__ = ["pair_disagreement", "stream_jitter"]
 

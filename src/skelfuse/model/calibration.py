@@ -1,4 +1,4 @@
-"""The calibration file: each camera's ``world_from_camera`` extrinsic, clock offset and the floor.
+"""A rig's calibration: each camera's ``world_from_camera`` extrinsic, clock offset and the floor.
 
 Schema (INTERFACES.md)::
 
@@ -12,19 +12,16 @@ Keys beyond these (residuals, the reference camera, the date) are kept in ``extr
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
-from os import PathLike, fspath
 from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .geometry import apply
-from .io.atomic import atomic_write_text
 
-__all__ = ["Calibration", "CameraCalibration", "read_calibration", "write_calibration"]
+__all__ = ["Calibration", "CameraCalibration"]
 
 
 @dataclass(eq=False)
@@ -156,27 +153,3 @@ def _matrix(value: Any, what: str, path: str | None) -> np.ndarray:
     if not np.allclose(matrix[3], [0, 0, 0, 1]):
         raise InputError(f"{what}: the last row of world_from_camera must be 0 0 0 1", path)
     return matrix
-
-
-def read_calibration(path: str | PathLike[str]) -> Calibration:
-    """Read a calibration JSON file (INTERFACES.md schema)."""
-    path = fspath(path)
-    try:
-        with open(path, encoding="utf-8-sig") as f:  # a byte-order mark is dropped
-            data = json.load(f)
-    except IsADirectoryError:
-        raise InputError("is a folder, not a calibration file", path) from None
-    except OSError as error:
-        raise InputError(f"cannot read: {error.strerror}", path) from None
-    except UnicodeDecodeError:
-        raise InputError("not a text file", path) from None
-    except json.JSONDecodeError as error:
-        raise InputError(f"not valid JSON: {error.msg}", path, line=error.lineno) from None
-    except (RecursionError, ValueError) as error:  # nested too deeply, an endless integer
-        raise InputError(f"not usable JSON: {type(error).__name__}", path) from None
-    return Calibration.from_json(data, path)
-
-
-def write_calibration(calibration: Calibration, path: str | PathLike[str]) -> None:
-    """Write ``calibration`` as JSON, atomically."""
-    atomic_write_text(path, json.dumps(calibration.to_json(), indent=2) + "\n")

@@ -19,13 +19,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..config import RULES
+from ..particles import advance_person, follow_moves, swap_clouds
 from .bones import constrain_bones, learn_bone_lengths
-from .config import RULES
 from .facing import label_facing, mirrored_by_feet, swap_sides
 from .glitches import far_joints
 from .kalman import inverse3, mahalanobis2, predict, smooth_previous, update
 from .labels import best_per_side, relabel
-from .particles import advance_person, follow_moves, swap_clouds
 
 # indices into the float parameter vector
 F_MARGIN, F_GATE_ON, F_MAX_PRED, F_ASSOC_GATE, F_TIMEOUT, F_ANGLE_GAIN = 0, 1, 2, 3, 4, 5

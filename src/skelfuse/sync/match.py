@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .recording import NOMINAL_RATE_HZ
+from ..model.recording import NOMINAL_RATE_HZ
 
 __all__ = ["NO_FRAME", "match_frames", "median_period", "take_frames"]
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 
-__all__ = ["DEMO_CLIP", "DEMO_RIG", "run_demo"]
+__all__ = ["DEMO_CLIP", "DEMO_RIG", "run", "run_demo"]
 
 DEMO_CLIP = "cmu_131_01"
 DEMO_RIG = "front-3"
@@ -25,18 +25,18 @@ THESIS_RULES = ("sequential", "average", "weighted-average", "best-camera",
 
 def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     """Run the demo into folder ``output``, yielding the lines it reports."""
-    from .baselines import WEIGHTED_AVERAGE, baselines
-    from .calibration import write_calibration
-    from .figures import write_report
-    from .fusion.config import FusionConfig
-    from .fusion.pipeline import fuse_recording
-    from .fusion.smoothers import smooth_pose_sequence
-    from .io.atomic import output_folder
-    from .io.csv import write_fused_csv
-    from .io.native import write_native
-    from .metrics import evaluate
-    from .report import format_table
-    from .sim.simulate import simulate
+    from ..evaluation.baselines import WEIGHTED_AVERAGE, baselines
+    from ..evaluation.figures import write_report
+    from ..evaluation.metrics import evaluate
+    from ..evaluation.report import format_table
+    from ..fusion.config import FusionConfig
+    from ..fusion.fuser import fuse_recording
+    from ..fusion.smoothers import smooth_pose_sequence
+    from ..io.atomic import output_folder
+    from ..io.calibration import write_calibration
+    from ..io.fused_csv import write_fused_csv
+    from ..io.native import write_native
+    from ..sim.simulate import simulate
 
     output_folder(output, "the demo")
     os.makedirs(output, exist_ok=True)
@@ -79,4 +79,11 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     yield f"demo: wrote {', '.join(written)} in {output}"
     yield (f"demo: fused MPJPE {rows[next(iter(rows))].mpjpe_mm:.1f} mm, "
            f"best camera {rows[best].mpjpe_mm:.1f} mm")
+
+
+def run(args) -> int:
+    """``skelfuse demo``."""
+    for line in run_demo(args.output):
+        print(line, flush=True)
+    return 0
 

@@ -17,10 +17,10 @@ from os import PathLike, fspath
 
 import numpy as np
 
-from .calibration import CameraCalibration
-from .errors import InputError
+from ..errors import InputError
+from ..model.calibration import CameraCalibration
+from ..model.recording import MAX_RANGE_M, STATE_INFERRED, CameraStream, PoseSequence
 from .metrics import Evaluation, check_pose_sequence, evaluate
-from .recording import MAX_RANGE_M, STATE_INFERRED, CameraStream, PoseSequence
 
 __all__ = ["evaluate_files", "format_table", "pose_sequence_from_stream", "read_estimate"]
 
@@ -128,8 +128,8 @@ def read_estimate(path: str | PathLike[str]) -> PoseSequence:
     stream (world frame, or mapped there by the recording's calibration) or, with no
     cameras, its poses alone.
     """
-    from .io import detect_format, read_file
-    from .io.csv import read_csv
+    from ..io import detect_format, read_file
+    from ..io.csv import read_csv
 
     path = fspath(path)
     fmt = detect_format(path)
@@ -207,9 +207,9 @@ def evaluate_files(
         Naming the file: no ground truth in the recording, an unreadable file, an estimate
         whose joints are not the truth's, a camera missing from the calibration.
     """
+    from ..io import read_file
+    from ..io.atomic import atomic_write_text
     from .baselines import baselines
-    from .io import read_file
-    from .io.atomic import atomic_write_text
 
     truth_path = fspath(truth_path)
     estimate_path = None if estimate_path is None else fspath(estimate_path)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .skeletons import SkeletonDefinition, get_skeleton
 
 __all__ = [
@@ -359,7 +359,7 @@ class Recording:
     cameras:
         Camera streams by name, in input order.
     calibration:
-        Optional :class:`~skelfuse.calibration.Calibration`.
+        Optional :class:`~skelfuse.model.calibration.Calibration`.
     truth:
         Optional ground truth as a :class:`PoseSequence` (simulated recordings carry it).
     metadata:

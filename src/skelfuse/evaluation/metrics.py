@@ -30,10 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .recording import PoseSequence
-from .skeletons import SkeletonDefinition
-from .sync import match_frames, median_period, take_frames
+from ..errors import InputError
+from ..model.recording import PoseSequence
+from ..model.skeletons import SkeletonDefinition
+from ..sync.match import match_frames, median_period, take_frames
 
 __all__ = [
     "PCK_THRESHOLDS_M",
@@ -284,7 +284,7 @@ def rigid_mpjpe_mm(estimate: PoseSequence, truth: PoseSequence) -> float:
     ``truth`` (least squares over every joint-frame both hold): for an estimate in a world
     frame of its own, such as one fused with a calibration made from the skeletons (its
     floor and heading are not the truth's). NaN when fewer than three joint-frames match."""
-    from .geometry import apply, kabsch
+    from ..model.geometry import apply, kabsch
 
     est = align_to_truth(estimate, truth).positions.reshape(-1, 3)
     ref = truth.positions.reshape(-1, 3)

@@ -22,7 +22,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "AZURE_KINECT",

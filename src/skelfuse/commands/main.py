@@ -1,6 +1,8 @@
-"""The ``skelfuse`` command line. Each subcommand parses, calls one library function, reports.
+"""The ``skelfuse`` command line: the parser of every subcommand, and the dispatch to its
+module (``skelfuse fuse`` runs :func:`skelfuse.commands.fuse.run`), which calls one library
+function and reports.
 
-Heavy modules are imported inside the subcommand that needs them, so ``skelfuse --help``
+Command modules are imported only when their command runs, so ``skelfuse --help``
 answers at once. Exit status: 0 success, 2 bad input or usage (one line on stderr), 1 anything
 else. Every value is checked before any work starts; an output is never one of the inputs.
 """
@@ -9,18 +11,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
 import math
 import signal
 import sys
 from collections.abc import Sequence
 
-from . import __version__
-
-EXIT_OK = 0
-EXIT_FAILURE = 1
-EXIT_BAD_INPUT = 2
-EXIT_TERMINATED = 143
+from .. import __version__
+from .common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_OK, EXIT_TERMINATED
 
 INPUT_HELP = "input files; NAME=PATH names the camera (default: the file's stem)"
 #: The most people ``simulate`` places in a scene (what Kinect v2 and Azure Kinect track).
@@ -80,259 +79,6 @@ def _finite(text: str) -> float:
 _SEED = _whole(0, 2**63 - 1)
 
 
-def _report_stream(output: str | None):
-    """Where a command's report goes: stdout, unless its output is streamed there."""
-    from .io.atomic import is_stream
-
-    return sys.stderr if output is not None and is_stream(output) else sys.stdout
-
-
-def _check_output(output: str, inputs: Sequence[str | None], extension: str, what: str) -> None:
-    """``output`` is not an input and, unless it is a stream, ends in ``extension``."""
-    import os
-
-    from .errors import InputError
-    from .io.atomic import is_stream, refuse_inputs
-
-    refuse_inputs(output, inputs)
-    if not is_stream(output) and os.path.splitext(output)[1].lower() != extension:
-        raise InputError(f"{what}: name the output {extension} (or use - for standard output)",
-                         output)
-
-
-def _read_options(args: argparse.Namespace) -> dict:
-    return {"max_range": args.max_range, "out_of_range": args.out_of_range}
-
-
-# ----- commands -------------------------------------------------------------------------------
-
-def _cmd_info(args: argparse.Namespace) -> int:
-    import json
-
-    from .io import read_recording
-    from .summary import describe_recording, format_report
-
-    report = describe_recording(read_recording(args.files, **_read_options(args)))
-    if args.json:
-        print(json.dumps(report, indent=2))
-    else:
-        print(format_report(report))
-    return EXIT_OK
-
-
-def _cmd_convert(args: argparse.Namespace) -> int:
-    from .errors import InputError
-    from .io import output_format, read_recording, write
-    from .io.atomic import refuse_inputs
-
-    refuse_inputs(args.output, args.inputs)
-    fmt = output_format(args.output, args.to)
-    if args.compress and fmt != "skf":
-        raise InputError(f"--compress deflates a .skf recording; the output is {fmt}",
-                         args.output)
-    recording = read_recording(args.inputs, **_read_options(args))
-    write(recording, args.output, fmt, compress=args.compress)
-    frames = sum(s.n_frames for s in recording.streams())
-    print(f"wrote {args.output}: {len(recording.cameras)} camera(s), {frames} frames",
-          file=_report_stream(args.output))
-    return EXIT_OK
-
-
-def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .sim.simulate import simulate_to_folder
-
-    written = simulate_to_folder(args.motion, args.rig, args.output, args.sensor, args.seed,
-                                 export=args.export, people=args.people,
-                                 overwrite=args.overwrite)
-    print(f"simulated {args.rig} with {args.sensor} cameras (seed {args.seed}): "
-          f"wrote {len(written)} files into {args.output}")
-    return EXIT_OK
-
-
-def _cmd_eval(args: argparse.Namespace) -> int:
-    from .io.atomic import refuse_inputs
-    from .report import evaluate_files
-
-    refuse_inputs(args.json, [args.estimate, args.truth])
-    print(evaluate_files(args.estimate, args.truth, json_out=args.json,
-                         **_read_options(args)), file=_report_stream(args.json))
-    return EXIT_OK
-
-
-#: ``skelfuse fuse`` flags of the particle filter -> their keys in the ``[particles]`` table.
-PARTICLE_FLAGS = {"particles": "count", "resampler": "resampler", "estimator": "estimator",
-                  "grid": "grid", "particle_gate": "outlier_gate", "threads": "threads",
-                  "seed": "seed"}
-#: Flags of the filters that estimate (Kalman, particle): the unfiltered kinds ignore them.
-FILTER_FLAGS = ("motion", "process_noise", "no_outliers")
-#: Configuration keys the flags set, to name the flag when a value is refused.
-FLAG_KEYS = {"filter.process_noise": "--process-noise", "association.max_people": "--max-people",
-             **{f"particles.{key}": f"--{dest.replace('_', '-')}"
-                for dest, key in PARTICLE_FLAGS.items()}}
-
-
-def _fusion_config(args: argparse.Namespace):
-    from .errors import InputError
-    from .fusion.config import load_config
-
-    config = load_config(args.config)
-    given = [dest for dest in PARTICLE_FLAGS if getattr(args, dest) is not None]
-    kind = args.filter or config.filter.kind
-    if given and kind != "particle":
-        raise InputError(f"--{given[0].replace('_', '-')} is a particle filter setting; add "
-                         "--filter particle")
-    if args.smooth and kind != "kalman":
-        raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
-                         f"--filter {kind}")
-    if kind in ("none", "holt", "one-euro"):
-        ignored = [dest for dest in FILTER_FLAGS if getattr(args, dest) not in (None, False)]
-        if ignored:
-            raise InputError(f"--{ignored[0].replace('_', '-')} sets the Kalman and particle "
-                             f"filters; --filter {kind} does not use it")
-    motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion, args.motion)
-    changes = {
-        "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
-                                     ("smooth", args.smooth or None),
-                                     ("process_noise", args.process_noise)) if v is not None},
-        "rule": {"rule": args.rule} if args.rule else {},
-        "constraints": {"enabled": False} if args.no_constraints else {},
-        "outliers": {"enabled": False} if args.no_outliers else {},
-        "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
-        "particles": {PARTICLE_FLAGS[dest]: getattr(args, dest) for dest in given},
-        "association": {} if args.max_people is None else {"max_people": args.max_people},
-    }
-    try:
-        return config.with_changes(**changes)
-    except InputError as error:
-        key = error.message.split(" ", 1)[0]
-        if key in FLAG_KEYS:
-            raise InputError(f"{FLAG_KEYS[key]}: {error.message.split(' ', 1)[1]}") from None
-        raise
-
-
-def _progress(what: str):
-    """A progress display for ``what`` on stderr: a bar on a terminal, else a line every
-    ten seconds (so a log or a CI run still shows that work goes on)."""
-    import time
-
-    start: list[float] = []
-    last: list[float] = []
-
-    def show(done: int, total: int) -> None:
-        now = time.monotonic()
-        if not start:  # the clock starts with the work, not with the reading before it
-            start.append(now)
-            last.append(now)
-        if sys.stderr.isatty():
-            width = 30
-            filled = int(width * done / max(total, 1))
-            end = "\n" if done >= total else ""
-            print(f"\r{what} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}",
-                  end=end, file=sys.stderr, flush=True)
-        elif now - last[0] >= 10.0 and done < total:
-            last[0] = now
-            left = (now - start[0]) / max(done, 1) * (total - done)
-            print(f"skelfuse: {what}: {done:,} of {total:,} ({100 * done / total:.0f} %), "
-                  f"{now - start[0]:.0f} s so far, about {left:.0f} s to go", file=sys.stderr,
-                  flush=True)
-
-    return show
-
-
-class _Note:
-    """Says on stderr what is under way, once it has taken a few seconds (so a quick
-    failure is still one line): ``note(text)`` starts a stage, ``note(None)`` ends it."""
-
-    def __init__(self, command: str, delay: float = 2.0) -> None:
-        self.command, self.delay, self.timer = command, delay, None
-
-    def __call__(self, text: str | None) -> None:
-        import threading
-
-        if self.timer is not None:
-            self.timer.cancel()
-            self.timer = None
-        if text is not None:
-            self.timer = threading.Timer(self.delay, print, [f"skelfuse {self.command}: {text}"],
-                                         {"file": sys.stderr, "flush": True})
-            self.timer.daemon = True
-            self.timer.start()
-
-
-def _cmd_fuse(args: argparse.Namespace) -> int:
-    from .fusion.files import fuse_files
-
-    _check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
-                  "fuse writes the fused-skeleton CSV")
-    config = _fusion_config(args)
-    note = _Note("fuse")
-    try:
-        result = fuse_files(args.inputs, args.output, calibration=args.calibration,
-                            config=config, progress=_progress("fusing"),
-                            calibration_seconds=args.sample, notify=note,
-                            **_read_options(args))
-    finally:
-        note(None)
-    if result.calibrated_here:
-        quality = result.calibration.extra["quality"]
-        residuals = ", ".join(f"{pair} {entry['median_mm']} mm"
-                              for pair, entry in quality["pairs"].items())
-        window = result.calibration.extra.get("windows")
-        sample = (f" on {window['seconds']:.0f} s of the {window['duration']:.0f} s"
-                  if window else "")
-        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons first"
-              f"{sample} (verdict {quality['verdict']}; pair residual medians {residuals}; "
-              "save one with skelfuse calibrate)", file=sys.stderr)
-    smoothed = ", smoothed" if config.filter.smooth and config.filter.kind == "kalman" else ""
-    print(f"fused {len(result.cameras)} cameras into {result.people} person(s): "
-          f"{result.frames_written:,} of {result.ticks:,} frames have an estimate "
-          f"({config.rule.rule}, {config.filter.kind}{smoothed}); {result.timing()}: "
-          f"wrote {args.output}", file=_report_stream(args.output))
-    return EXIT_OK
-
-
-def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate.quality import format_report
-    from .calibrate.session import calibrate_files
-    from .calibration import write_calibration
-
-    _check_output(args.output, args.inputs, ".json", "calibrate writes a calibration JSON")
-    calibration = calibrate_files(args.inputs, args.reference,
-                                  time_offsets=not args.no_time_offsets, by_stem=args.takes,
-                                  seconds=args.sample, **_read_options(args))
-    write_calibration(calibration, args.output)
-    quality = calibration.extra["quality"]
-    takes = calibration.extra.get("takes")
-    offsets = ({name: cam.time_offset for name, cam in calibration.cameras.items()}
-               if not takes or calibration.extra.get("windows") else None)
-    out = _report_stream(args.output)
-    count = f", {len(takes)} takes" if takes and not calibration.extra.get("windows") else ""
-    window = calibration.extra.get("windows")
-    sample = (f", on {window['seconds']:.0f} s in {window['count']} windows of the "
-              f"{window['duration']:.0f} s recording" if window else "")
-    print(f"calibrated {len(calibration.cameras)} cameras from the skeletons{count}{sample} in "
-          f"{calibration.extra['seconds']:.1f} s (reference {calibration.extra['reference']}; "
-          f"floor from the {calibration.extra['floor_method']}); residuals:", file=out)
-    print(format_report(quality, offsets), file=out)
-    print(f"wrote {args.output}", file=out)
-    return EXIT_OK
-
-
-def _cmd_config(args: argparse.Namespace) -> int:
-    from .fusion.config import defaults_toml, load_config
-
-    print(defaults_toml(None if args.defaults else load_config(args.file)))
-    return EXIT_OK
-
-
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
-
-    for line in run_demo(args.output):
-        print(line, flush=True)
-    return EXIT_OK
-
-
 # ----- the parser ------------------------------------------------------------------------------
 
 def _reading(parser: argparse.ArgumentParser) -> None:
@@ -366,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("files", nargs="+", metavar="FILE", help=INPUT_HELP)
     info.add_argument("--json", action="store_true", help="print the facts as JSON")
     _reading(info)
-    info.set_defaults(run=_cmd_info)
+    info.set_defaults(run="info")
 
     convert = commands.add_parser(
         "convert", help="convert between formats; OUT's extension picks the format",
@@ -382,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
     convert.add_argument("--compress", action="store_true",
                          help="deflate a native recording (smaller, slower to load)")
     _reading(convert)
-    convert.set_defaults(run=_cmd_convert)
+    convert.set_defaults(run="convert")
 
     simulate = commands.add_parser(
         "simulate", help="real motion capture seen by a rig of simulated depth cameras",
@@ -406,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="also write one .skeleton (Kinect v2) or .csv file per camera")
     simulate.add_argument("--overwrite", action="store_true",
                           help="replace DIR and everything in it")
-    simulate.set_defaults(run=_cmd_simulate)
+    simulate.set_defaults(run="simulate")
 
     evaluate = commands.add_parser(
         "eval", help="judge fused skeletons against ground truth, beside the baselines")
@@ -417,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a recording with ground truth (skelfuse simulate's .skf)")
     evaluate.add_argument("--json", metavar="OUT", help="also write every figure as JSON")
     _reading(evaluate)
-    evaluate.set_defaults(run=_cmd_eval)
+    evaluate.set_defaults(run="evaluate")
 
     fuse = commands.add_parser(
         "fuse", help="fuse several cameras into one skeleton per person",
@@ -434,7 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
                       "(see skelfuse config --defaults); flags override it")
     fuse.add_argument("--filter", choices=["kalman", "particle", "none", "holt", "one-euro"],
                       help="the state estimator (holt and one-euro are baselines)")
-    fuse.add_argument("--motion", choices=["constant-velocity", "zero-velocity", "cv", "zv"])
+    motions = ["constant-velocity", "zero-velocity", "cv", "zv"]
+    fuse.add_argument("--motion-model", choices=motions,
+                      help="the filters' motion model (default constant-velocity)")
+    fuse.add_argument("--motion", choices=motions, dest="motion_alias",
+                      help="deprecated: the old name of --motion-model")
     fuse.add_argument("--rule", choices=["covariance", "sequential", "average",
                                          "weighted-average", "best-camera",
                                          "extended-best-camera"])
@@ -467,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="particle filter: random seed (default 0; runs repeat exactly)")
     _sample_flag(fuse)
     _reading(fuse)
-    fuse.set_defaults(run=_cmd_fuse)
+    fuse.set_defaults(run="fuse")
 
     calibrate = commands.add_parser(
         "calibrate", help="each camera's pose from the user's own skeleton",
@@ -490,19 +240,19 @@ def build_parser() -> argparse.ArgumentParser:
                            "(a01_s01_e00_v01.json: camera v01 of take a01_s01_e00)")
     _sample_flag(calibrate)
     _reading(calibrate)
-    calibrate.set_defaults(run=_cmd_calibrate)
+    calibrate.set_defaults(run="calibrate")
 
     config = commands.add_parser("config", help="print fusion parameters as TOML")
     config.add_argument("--defaults", action="store_true", help="the built-in defaults")
     config.add_argument("file", nargs="?", metavar="FILE.toml",
                         help="print this file's effective parameters")
-    config.set_defaults(run=_cmd_config)
+    config.set_defaults(run="config")
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",
                       help="folder for the outputs (default: ./skelfuse-demo; its parent "
                       "folder must exist)")
-    demo.set_defaults(run=_cmd_demo)
+    demo.set_defaults(run="demo")
     return parser
 
 
@@ -519,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="skelfuse: %(message)s",
     )
-    from .errors import InputError
+    from ..errors import InputError
 
     handlers = {}
     for name in ("SIGTERM", "SIGHUP"):
@@ -527,7 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with contextlib.suppress(AttributeError, ValueError):
             handlers[name] = signal.signal(getattr(signal, name), _terminate)
     try:
-        return args.run(args)
+        return importlib.import_module(f"{__package__}.{args.run}").run(args)
     except InputError as error:
         print(f"skelfuse {args.command}: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -25,11 +25,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import InputError
-from .io.atomic import atomic_open
+from ..errors import InputError
+from ..io.atomic import atomic_open
+from ..model.recording import PoseSequence
+from ..sync.match import median_period
 from .metrics import Evaluation, align_to_truth, check_pose_sequence
-from .recording import PoseSequence
-from .sync import median_period
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

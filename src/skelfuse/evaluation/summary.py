@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .recording import CameraStream, Recording
+from ..model.recording import CameraStream, Recording
 
 __all__ = ["describe_camera", "describe_recording", "format_report", "sync_report"]
 

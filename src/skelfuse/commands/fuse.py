@@ -2,12 +2,14 @@
 
 Inputs are opened as a :class:`~skelfuse.io.source.RecordingSource` (long files are indexed
 and read back a range of frames at a time), fused a chunk of ticks at a time
-(:meth:`~skelfuse.fusion.pipeline.Fuser.chunks`) and written as they come
-(:class:`~skelfuse.io.csv.FusedCsvWriter`), so memory does not grow with the recording.
+(:meth:`~skelfuse.fusion.fuser.Fuser.chunks`) and written as they come
+(:class:`~skelfuse.io.fused_csv.FusedCsvWriter`), so memory does not grow with the recording.
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -15,12 +17,14 @@ from os import PathLike, fspath
 
 import numpy as np
 
-from ..calibration import Calibration, CameraCalibration, read_calibration
 from ..errors import InputError
-from ..recording import MAX_RANGE_M
-from .config import FusionConfig
+from ..fusion.config import FusionConfig
+from ..io.calibration import read_calibration
+from ..model.calibration import Calibration, CameraCalibration
+from ..model.recording import MAX_RANGE_M
+from .common import EXIT_OK, Note, check_output, progress, read_options, report_stream
 
-__all__ = ["FuseResult", "fuse_files"]
+__all__ = ["FuseResult", "fuse_files", "fusion_config", "run"]
 
 
 @dataclass
@@ -86,9 +90,10 @@ def fuse_files(
     :class:`InputError` and writes nothing.
     """
     from ..calibrate.session import calibrate_source
-    from ..io.csv import FusedCsvWriter
+    from ..fusion.fuser import Fuser
+    from ..fusion.warmup import warm_up
+    from ..io.fused_csv import FusedCsvWriter
     from ..io.source import open_recording
-    from .pipeline import Fuser, warm_up
 
     notify = notify if notify is not None else (lambda text: None)
     started = time.perf_counter()
@@ -138,3 +143,91 @@ def fuse_files(
                       writer.frames_written, writer.people,
                       {"read": read - started, "calibrate": calibrated - read,
                        "fuse": done - calibrated, "total": done - started})
+
+
+# ----- the command -------------------------------------------------------------------
+
+PARTICLE_FLAGS = {"particles": "count", "resampler": "resampler", "estimator": "estimator",
+                  "grid": "grid", "particle_gate": "outlier_gate", "threads": "threads",
+                  "seed": "seed"}
+#: Flags of the filters that estimate (Kalman, particle): the unfiltered kinds ignore them.
+FILTER_FLAGS = ("motion_model", "process_noise", "no_outliers")
+#: Configuration keys the flags set, to name the flag when a value is refused.
+FLAG_KEYS = {"filter.process_noise": "--process-noise", "association.max_people": "--max-people",
+             **{f"particles.{key}": f"--{dest.replace('_', '-')}"
+                for dest, key in PARTICLE_FLAGS.items()}}
+
+
+def fusion_config(args: argparse.Namespace):
+    from ..errors import InputError
+    from ..fusion.config import load_config
+
+    if args.motion_alias is not None:
+        if args.motion_model is not None and args.motion_model != args.motion_alias:
+            raise InputError("--motion is the old name of --motion-model; give one of them")
+        print("skelfuse fuse: --motion is deprecated; use --motion-model", file=sys.stderr)
+        args.motion_model = args.motion_alias
+    config = load_config(args.config)
+    given = [dest for dest in PARTICLE_FLAGS if getattr(args, dest) is not None]
+    kind = args.filter or config.filter.kind
+    if given and kind != "particle":
+        raise InputError(f"--{given[0].replace('_', '-')} is a particle filter setting; add "
+                         "--filter particle")
+    if args.smooth and kind != "kalman":
+        raise InputError(f"--smooth smooths the Kalman filter; it does not apply to "
+                         f"--filter {kind}")
+    if kind in ("none", "holt", "one-euro"):
+        ignored = [dest for dest in FILTER_FLAGS if getattr(args, dest) not in (None, False)]
+        if ignored:
+            raise InputError(f"--{ignored[0].replace('_', '-')} sets the Kalman and particle "
+                             f"filters; --filter {kind} does not use it")
+    motion = {"cv": "constant-velocity", "zv": "zero-velocity"}.get(args.motion_model,
+                                                                   args.motion_model)
+    changes = {
+        "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
+                                     ("smooth", args.smooth or None),
+                                     ("process_noise", args.process_noise)) if v is not None},
+        "rule": {"rule": args.rule} if args.rule else {},
+        "constraints": {"enabled": False} if args.no_constraints else {},
+        "outliers": {"enabled": False} if args.no_outliers else {},
+        "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
+        "particles": {PARTICLE_FLAGS[dest]: getattr(args, dest) for dest in given},
+        "association": {} if args.max_people is None else {"max_people": args.max_people},
+    }
+    try:
+        return config.with_changes(**changes)
+    except InputError as error:
+        key = error.message.split(" ", 1)[0]
+        if key in FLAG_KEYS:
+            raise InputError(f"{FLAG_KEYS[key]}: {error.message.split(' ', 1)[1]}") from None
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
+                  "fuse writes the fused-skeleton CSV")
+    config = fusion_config(args)
+    note = Note("fuse")
+    try:
+        result = fuse_files(args.inputs, args.output, calibration=args.calibration,
+                            config=config, progress=progress("fusing"),
+                            calibration_seconds=args.sample, notify=note,
+                            **read_options(args))
+    finally:
+        note(None)
+    if result.calibrated_here:
+        quality = result.calibration.extra["quality"]
+        residuals = ", ".join(f"{pair} {entry['median_mm']} mm"
+                              for pair, entry in quality["pairs"].items())
+        window = result.calibration.extra.get("windows")
+        sample = (f" on {window['seconds']:.0f} s of the {window['duration']:.0f} s"
+                  if window else "")
+        print(f"skelfuse fuse: no calibration given: calibrated from the skeletons first"
+              f"{sample} (verdict {quality['verdict']}; pair residual medians {residuals}; "
+              "save one with skelfuse calibrate)", file=sys.stderr)
+    smoothed = ", smoothed" if config.filter.smooth and config.filter.kind == "kalman" else ""
+    print(f"fused {len(result.cameras)} cameras into {result.people} person(s): "
+          f"{result.frames_written:,} of {result.ticks:,} frames have an estimate "
+          f"({config.rule.rule}, {config.filter.kind}{smoothed}); {result.timing()}: "
+          f"wrote {args.output}", file=report_stream(args.output))
+    return EXIT_OK

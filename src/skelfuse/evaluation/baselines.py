@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibration import CameraCalibration
-from .errors import InputError
+from ..errors import InputError
+from ..model.calibration import CameraCalibration
+from ..model.recording import STATE_INFERRED, STATE_TRACKED, CameraStream, PoseSequence, Recording
+from ..model.skeletons import SkeletonDefinition, joint_mapping, map_joints
+from ..sync.match import match_frames, median_period, take_frames
 from .metrics import mpjpe_mm
-from .recording import STATE_INFERRED, STATE_TRACKED, CameraStream, PoseSequence, Recording
-from .skeletons import SkeletonDefinition, joint_mapping, map_joints
-from .sync import match_frames, median_period, take_frames
 
 __all__ = [
     "NAIVE_AVERAGE",

@@ -1,0 +1,204 @@
+"""The fusion pipeline: ``Fuser.step(frameset)`` online, ``Fuser.run(recording)`` offline.
+
+Both prepare observations with the same vectorised stages (:mod:`skelfuse.fusion.observe`)
+and advance the same compiled sequential core (:func:`skelfuse.fusion.kernel.ticks.fuse_ticks`):
+online with one tick per call, offline (``Fuser.chunks``) a chunk of ticks per call, the
+state carried between calls. Tests hold online, offline and any chunking equal. What the
+offline path adds after the tick loop (the fixed lag, a Rauch–Tung–Striebel smoother, the
+baselines' smoothing) is :mod:`skelfuse.fusion.offline`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.source import RecordingSource
+from ..model.calibration import Calibration
+from ..model.frames import CameraFrame, FusedFrame
+from ..model.recording import PoseSequence, Recording
+from ..model.skeletons import SkeletonDefinition, get_skeleton
+from . import state
+from .config import FusionConfig
+from .observe import (
+    Observations,
+    frames_for_ticks,
+    frames_from_frameset,
+    fused_skeleton,
+    observations,
+    tick_grid,
+)
+from .offline import FusedChunk, PoseCollector, PostProcess
+
+__all__ = ["CHUNK_BYTES", "FusedFrame", "Fuser", "fuse_recording"]
+
+#: Offline, ticks are fused in chunks of about this many bytes of observations and output.
+CHUNK_BYTES = 24 * 2**20
+
+
+class Fuser:
+    """Fuses the cameras of one rig into one skeleton per person.
+
+    Parameters
+    ----------
+    cameras:
+        Camera names, in a fixed order.
+    skeletons:
+        Each camera's skeleton definition (or name).
+    calibration:
+        Extrinsics (and clock offsets) of every camera; a camera missing from it is an error.
+    config:
+        All parameters (:class:`~skelfuse.fusion.config.FusionConfig`).
+    skeleton:
+        The fused skeleton; default: the cameras' own if they share one, else Kinect v2.
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[str],
+        skeletons: Sequence[SkeletonDefinition | str],
+        calibration: Calibration,
+        config: FusionConfig | None = None,
+        skeleton: SkeletonDefinition | str | None = None,
+    ) -> None:
+        self.config = FusionConfig() if config is None else config
+        self.cameras = list(cameras)
+        self.camera_skeletons = [get_skeleton(s) for s in skeletons]
+        for name in self.cameras:
+            calibration.camera(name)  # a clear error for a camera the calibration lacks
+        self.calibration = calibration
+        self.skeleton = (fused_skeleton(self.camera_skeletons) if skeleton is None
+                         else get_skeleton(skeleton))
+        self._check_memory()
+        self._static = state.static_inputs(self.skeleton, self.config)
+        self.reset()
+
+    # ----- state ------------------------------------------------------------------------
+    def _check_memory(self) -> None:
+        """Refuse settings whose state cannot fit in memory, before allocating it."""
+        from .memory import check_memory
+
+        check_memory(*state.needed_bytes(self.config, self.skeleton, len(self.cameras)))
+
+    def reset(self) -> None:
+        """Forget everyone: the next tick starts afresh."""
+        self._state = state.allocate(self.config, self.skeleton, len(self.cameras))
+        self._previous: FusedFrame | None = None
+
+    def learned_bone_lengths(self) -> dict[int, np.ndarray]:
+        """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
+        return state.learned_bone_lengths(self._state)
+
+    def rescued_share(self) -> float:
+        """Particle filter: the share of measured joint updates since the last reset whose
+        cloud was redrawn from the Gaussian posterior (``particles.rescue_ess``); NaN for
+        other filters or before any update."""
+        return state.rescued_share(self._state)
+
+    # ----- online -----------------------------------------------------------------------
+    def step(self, time: float, frameset: Mapping[str, CameraFrame | None]) -> FusedFrame:
+        """Fuse one tick: each camera's frame (or None when it has none) at world time
+        ``time`` (seconds; each camera's ``time_offset`` already applied by the caller)."""
+        raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
+        prepared = observations(raw, self.calibration, self.skeleton, self.config)
+        out, out_ids, lagged, lagged_ids, _ = self._advance(prepared, store=False)
+        present = out_ids[0] >= 0
+        current = FusedFrame(float(time), out[0, present], out_ids[0, present])
+        if self.config.filter.fixed_lag == 0:
+            return current
+        # one frame of latency: the previous tick, smoothed with this tick's measurements
+        previous, self._previous = self._previous, current
+        if previous is None:
+            return FusedFrame(float("nan"), np.zeros((0, self.skeleton.n_joints, 3)),
+                              np.zeros(0, np.int64))
+        keep = np.isin(lagged_ids[0], previous.person_ids) & (lagged_ids[0] >= 0)
+        return FusedFrame(previous.time, lagged[0, keep], lagged_ids[0, keep])
+
+    def flush(self) -> FusedFrame | None:
+        """With a one-frame fixed lag, the last tick's estimate (unsmoothed: no tick
+        follows it); None when there is none pending. Call at the end of a live session."""
+        previous, self._previous = self._previous, None
+        return previous
+
+    # ----- offline ----------------------------------------------------------------------
+    def run(self, recording: Recording | RecordingSource, *, progress=None) -> PoseSequence:
+        """Fuse a whole recording; returns the people as a :class:`PoseSequence` (world).
+
+        ``progress``, if given, is called with ``(done, total)`` ticks as work proceeds.
+        The same computation as :meth:`chunks`, gathered into one sequence.
+        """
+        collector = PoseCollector(self.skeleton)
+        for chunk in self.chunks(recording, progress=progress):
+            collector.add(chunk)
+        return collector.sequence()
+
+    def chunks(self, recording: Recording | RecordingSource, *, progress=None
+               ) -> Iterator[FusedChunk]:
+        """Fuse a recording a chunk of ticks at a time, yielding final estimates in tick
+        order (:class:`~skelfuse.fusion.offline.FusedChunk`, person slots).
+
+        Only the frames each chunk needs are read from ``recording`` (a
+        :class:`~skelfuse.io.source.RecordingSource` reads them from disk), and the filter's
+        state goes on from chunk to chunk, so memory does not grow with the recording and
+        the estimates are those of one pass over every tick.
+        """
+        if isinstance(recording, Recording):
+            recording = RecordingSource.from_recording(recording)
+        self._check_cameras(recording)
+        self.reset()
+        streams = recording.streams()
+        offsets = [self.calibration.camera(s.name).time_offset for s in streams]
+        ticks = tick_grid(streams, offsets, self.config.rate)
+        post = PostProcess(self.config, self.skeleton)
+        size = self._chunk_ticks(streams)
+        for start in range(0, ticks.size, size):
+            part = ticks[start:start + size]
+            raw = frames_for_ticks(streams, part, offsets)
+            prepared = observations(raw, self.calibration, self.skeleton, self.config)
+            out, out_ids, lagged, lagged_ids, stored = self._advance(prepared,
+                                                                     store=post.smooth)
+            yield from post.push(part, out, out_ids, lagged, lagged_ids, stored)
+            if progress is not None:
+                progress(start + part.size, ticks.size)
+        yield from post.flush()
+
+    def _chunk_ticks(self, streams) -> int:
+        """Ticks per chunk: a few tens of megabytes of observations and filter output, and
+        (for the particle filter) a fraction of a second of work, so Ctrl-C is heard."""
+        slots = max([s.body_ids.shape[1] for s in streams] + [1])
+        per_tick = (len(streams) * slots * self.skeleton.n_joints * 80
+                    + self.config.association.max_people * self.skeleton.n_joints * 60)
+        if self.config.filter.smooth and self.config.filter.kind == "kalman":
+            per_tick += self.config.association.max_people * self.skeleton.n_joints * 700
+        size = int(np.clip(CHUNK_BYTES // per_tick, 16, 3000))
+        if self.config.filter.kind == "particle":
+            work = self.config.particles.count * self.skeleton.n_joints
+            size = min(size, max(1, 20_000_000 // work))
+        return size
+
+    def _check_cameras(self, recording) -> None:
+        if recording.camera_names != self.cameras:
+            raise InputError(f"the recording's cameras {recording.camera_names} are not the "
+                             f"fuser's {self.cameras}")
+
+    def _advance(self, prepared: Observations, store: bool):
+        return state.advance(self._static, self._state, prepared, self.config, self.skeleton,
+                             store)
+
+
+def fuse_recording(
+    recording: Recording,
+    calibration: Calibration | None = None,
+    config: FusionConfig | None = None,
+    *,
+    progress=None,
+) -> PoseSequence:
+    """Fuse every camera of ``recording`` (its own calibration unless one is given)."""
+    calibration = recording.calibration if calibration is None else calibration
+    if calibration is None:
+        raise InputError("the recording has no calibration; give one (skelfuse calibrate)")
+    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                  calibration, config)
+    return fuser.run(recording, progress=progress)

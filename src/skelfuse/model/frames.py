@@ -1,0 +1,122 @@
+"""What flows between the stages, frame by frame: a camera's report at one tick, the fused
+people of one tick, and fused estimates a chunk of ticks at a time.
+
+Positions are ``float64`` metres; a camera's frame in its own coordinates, fused output in
+the world frame (right-handed, y up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .recording import PoseSequence
+from .skeletons import SkeletonDefinition
+
+__all__ = ["CameraFrame", "FusedChunk", "FusedFrame", "PersonOrder", "PoseCollector"]
+
+
+@dataclass
+class CameraFrame:
+    """One camera's report of one capture (the live hub hands these to ``Fuser.step``).
+
+    Attributes
+    ----------
+    positions:
+        ``(B, J_c, 3)`` metres in the camera frame, NaN where absent.
+    states:
+        ``(B, J_c)`` uint8 tracking states.
+    body_ids:
+        ``(B,)`` int64 body ids, -1 for an empty slot.
+    time:
+        Capture time in seconds on the camera's own clock (the calibration's
+        ``time_offset`` puts it on the world clock); NaN when the frame is already at the
+        tick it is given for.
+    """
+
+    positions: np.ndarray
+    states: np.ndarray
+    body_ids: np.ndarray
+    time: float = float("nan")
+
+
+@dataclass
+class FusedFrame:
+    """The fused skeletons of one tick.
+
+    Attributes
+    ----------
+    time:
+        Seconds, world clock.
+    positions:
+        ``(N, J, 3)`` metres, world frame, for the N people present; NaN joints not estimated.
+    person_ids:
+        ``(N,)`` stable person ids.
+    """
+
+    time: float
+    positions: np.ndarray
+    person_ids: np.ndarray
+
+
+@dataclass
+class FusedChunk:
+    """Fused estimates of consecutive ticks, in the tick loop's person slots.
+
+    Attributes
+    ----------
+    times:
+        ``(K,)`` seconds, world clock.
+    positions:
+        ``(K, S, J, 3)`` metres, world frame; NaN where a joint or slot has no estimate.
+    ids:
+        ``(K, S)`` int64 person id in each slot, -1 where none.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    ids: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.times.shape[0])
+
+
+class PersonOrder:
+    """Each person's rank in order of first appearance (ticks in order, slots in order
+    within a tick): the column order of the fused output."""
+
+    def __init__(self) -> None:
+        self.rank: dict[int, int] = {}
+
+    def update(self, ids: np.ndarray) -> None:
+        for person in ids[ids >= 0].tolist():
+            if person not in self.rank:
+                self.rank[person] = len(self.rank)
+
+
+class PoseCollector:
+    """Gathers chunks into one :class:`PoseSequence` (one column per person)."""
+
+    def __init__(self, skeleton: SkeletonDefinition) -> None:
+        self.skeleton = skeleton
+        self.chunks: list[FusedChunk] = []
+        self.order = PersonOrder()
+
+    def add(self, chunk: FusedChunk) -> None:
+        self.order.update(chunk.ids)
+        self.chunks.append(chunk)
+
+    def sequence(self) -> PoseSequence:
+        ranks = self.order.rank
+        ticks = sum(len(c) for c in self.chunks)
+        positions = np.full((ticks, len(ranks), self.skeleton.n_joints, 3), np.nan)
+        start = 0
+        for chunk in self.chunks:
+            k, s = np.nonzero(chunk.ids >= 0)
+            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
+            positions[start + k, columns] = chunk.positions[k, s]
+            start += len(chunk)
+        times = (np.concatenate([c.times for c in self.chunks]) if self.chunks
+                 else np.zeros(0))
+        return PoseSequence(times, positions, np.array(list(ranks), np.int64), self.skeleton)

@@ -1,0 +1,1 @@
+"""Sync: which frame of each camera belongs to which output tick."""
