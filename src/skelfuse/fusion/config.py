@@ -87,6 +87,9 @@ class FilterConfig:
     #: ... or until its predicted position is this uncertain (σ per axis, metres), whichever
     #: comes first: a hand guessed for half a second is a guess, not an estimate.
     max_uncertainty: float = 0.12
+    #: Metres per second: a new joint starts at rest, with this spread in its velocity (an
+    #: ordinary limb motion; the first measurements then find the real one).
+    start_velocity_sd: float = 1.0
     #: Frames of latency spent on smoothing: 1 (the default) reports each tick one frame
     #: late, smoothed with the next tick's measurements (a one-step Rauch–Tung–Striebel
     #: smoother: much less jitter, within one frame of lag); 0 reports the filter at once.
@@ -264,6 +267,20 @@ class LabelConfig:
     #: labels face against its toes in this many more frames than with them is mirrored
     #: as a whole.
     flip_after: int = 15
+    #: People walk forwards: labels that face against a walk faster than ``walk_speed``
+    #: (m/s, the pelvis's smoothed speed on the floor; slower, a step sideways or back is
+    #: common) count as evidence of a mirrored estimate when the cosine between facing and
+    #: walk is below ``-walk_cosine`` (about 45°), and as evidence against above it.
+    walk_speed: float = 0.6
+    walk_cosine: float = 0.7
+    #: The walk is the pelvis's velocity averaged over ticks, each tick's velocity
+    #: counting this share (0.2 at 30 Hz: about a sixth of a second).
+    walk_smoothing: float = 0.2
+    #: A young estimate took its labels from one frame's guess: in its first
+    #: ``young_frames`` frames two pieces of evidence turn it, until ``settling_frames`` a
+    #: third of ``flip_after`` (at least 3).
+    young_frames: int = 10
+    settling_frames: int = 30
     #: Cameras whose left and right are swapped before anything else (the thesis's manual
     #: mirror flag, e.g. a camera that always sees the user's back).
     mirror: tuple[str, ...] = ()
@@ -359,6 +376,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "filter.max_prediction": (0.01, 5.0),
     "filter.max_uncertainty": (0.01, 1.0),
     "filter.fixed_lag": (0, 1),
+    "filter.start_velocity_sd": (0.01, 10.0),
     "particles.count": (MIN_PARTICLES, MAX_PARTICLES),
     "particles.ess_threshold": (0.0, 1.0),
     "particles.rescue_ess": (0.0, 1.0),
@@ -388,6 +406,11 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "labels.margin": (0.0, 1.0),
     "labels.frames": (1, 300),
     "labels.flip_after": (1, 1000),
+    "labels.walk_speed": (0.0, 5.0),
+    "labels.walk_cosine": (0.0, 1.0),
+    "labels.walk_smoothing": (0.01, 1.0),
+    "labels.young_frames": (0, 1000),
+    "labels.settling_frames": (0, 10_000),
     "constraints.tolerance": (1e-3, 1.0),
     "constraints.stiffness": (0.0, 1.0),
     "constraints.min_samples": (1, 100_000),

@@ -1,7 +1,7 @@
 """The fusion pipeline: ``Fuser.step(frameset)`` online, ``Fuser.run(recording)`` offline.
 
 Both prepare observations with the same vectorised stages (:mod:`skelfuse.fusion.observe`)
-and advance the same compiled sequential core (:func:`skelfuse.fusion.kernel.ticks.fuse_ticks`):
+and advance the same compiled tick loop (:func:`skelfuse.fusion.kernel.ticks.fuse_ticks`):
 online with one tick per call, offline (``Fuser.chunks``) a chunk of ticks per call, the
 state carried between calls. Tests hold online, offline and any chunking equal. What the
 offline path adds after the tick loop (the fixed lag, a Rauch–Tung–Striebel smoother, the
@@ -72,7 +72,7 @@ class Fuser:
         self.skeleton = (fused_skeleton(self.camera_skeletons) if skeleton is None
                          else get_skeleton(skeleton))
         self._check_memory()
-        self._static = state.static_inputs(self.skeleton, self.config)
+        self._topology, self._params = state.kernel_inputs(self.skeleton, self.config)
         self.reset()
 
     # ----- state ------------------------------------------------------------------------
@@ -184,8 +184,11 @@ class Fuser:
                              f"fuser's {self.cameras}")
 
     def _advance(self, prepared: Observations, store: bool):
-        return state.advance(self._static, self._state, prepared, self.config, self.skeleton,
-                             store)
+        out = state.advance(self._topology, self._params, self._state, prepared, self.config,
+                            self.skeleton, store)
+        stored = {"xs_f": out.filtered_x, "ps_f": out.filtered_pc, "xs_p": out.predicted_x,
+                  "ps_p": out.predicted_pc, "dts": out.dts}
+        return out.positions, out.person_ids, out.lagged, out.lagged_ids, stored
 
 
 def fuse_recording(

@@ -14,7 +14,7 @@ from numba import njit
 __all__ = ["far_joints"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _kth(values, count, k):
     """The ``k``-th smallest of ``values[:count]``: the value with ``k`` or fewer below it and
     more than ``k`` at or below it (counted without branches, which keeps the loop fast on a

@@ -1,0 +1,206 @@
+"""Stage 2 of a tick: which body of each camera is which person.
+
+A camera keeps the body id it was matched to; a new body id goes to the nearest person
+(pelvis on the floor, within ``association_gate`` metres) the camera does not see yet, else
+starts a new person. A camera newly matched to a person it sees from behind expects that
+person mirrored (a Kinect assumes it is faced), so its left/right flags start swapped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .facing import label_facing
+
+__all__ = ["associate", "start_person"]
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _anchor_people(t, tracks, people, topology, params, work):
+    """Where each person is looked for: the pelvis estimate, or (after a short dropout)
+    where it was last estimated."""
+    init = tracks.init
+    x = tracks.x
+    people_alive = people.alive
+    root_seen_time = people.root_seen_time
+    root_seen = people.root_seen
+    anchored = work.anchored
+    anchor = work.anchor
+    root = topology.root
+    for p in range(people_alive.shape[0]):
+        alive = people_alive[p]
+        anchored[p] = alive and (init[p, root]
+                                      or t - root_seen_time[p] <= params.timeout)
+        if alive and init[p, root]:
+            anchor[p, 0] = x[p, root, 0]
+            anchor[p, 1] = x[p, root, 2]
+        elif anchored[p]:
+            anchor[p, 0] = root_seen[p, 0]
+            anchor[p, 1] = root_seen[p, 1]
+
+
+@njit(cache=True)
+def _body_centre(positions, states):
+    """Mean ``(x, z)`` of a body's reported joints ``(J, 3)``; ok False when none is."""
+    cx, cz, n = 0.0, 0.0, 0
+    for j in range(positions.shape[0]):
+        if states[j] > 0:
+            cx += positions[j, 0]
+            cz += positions[j, 2]
+            n += 1
+    if n == 0:
+        return 0.0, 0.0, False
+    return cx / n, cz / n, True
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _nearest_person(cx, cz, people, params, work):
+    """The nearest anchored person not yet matched to this camera, within the gate; -1."""
+    alive = people.alive
+    taken = work.taken
+    anchored = work.anchored
+    anchor = work.anchor
+    chosen = -1
+    best = params.association_gate
+    for p in range(alive.shape[0]):
+        if not alive[p] or taken[p] or not anchored[p]:
+            continue
+        dx = cx - anchor[p, 0]
+        dz = cz - anchor[p, 1]
+        d = np.sqrt(dx * dx + dz * dz)
+        if d < best:
+            best = d
+            chosen = p
+    return chosen
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _expect_labels(p, c, obs, tracks, labels, topology, params):
+    """A camera just matched to person ``p``: its labels start swapped when it sees the
+    person from behind."""
+    x = tracks.x
+    flags = labels.flags
+    pending = labels.pending
+    camera_positions = obs.camera_positions
+    landmarks = topology.landmarks
+    root = topology.root
+    fx, fz, ok = label_facing(x[p], landmarks)
+    behind = False
+    if ok:
+        vx = camera_positions[c, 0] - x[p, root, 0]
+        vz = camera_positions[c, 2] - x[p, root, 2]
+        behind = fx * vx + fz * vz < 0.0
+    for i in range(flags.shape[2]):
+        flags[p, c, i] = behind and params.auto_labels
+        pending[p, c, i] = 0
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def start_person(p, t, tracks, people, labels, bones):
+    """Person slot ``p`` becomes a new person at ``t``: a fresh id, nothing estimated."""
+    init = tracks.init
+    reject = tracks.reject
+    offset = tracks.offset
+    ramp = tracks.ramp
+    untracked = tracks.untracked
+    alive = people.alive
+    person_ids = people.person_ids
+    next_id = people.next_id
+    root_seen = people.root_seen
+    root_seen_time = people.root_seen_time
+    frames = people.frames
+    last_time = people.last_time
+    assoc = people.assoc
+    against = labels.against
+    walk_velocity = labels.walk_velocity
+    walk_from = labels.walk_from
+    walk_started = labels.walk_started
+    count = bones.count
+    learned = bones.learned
+    median_bin = bones.median_bin
+    below_median = bones.below_median
+    hist = bones.hist
+    alive[p] = True
+    person_ids[p] = next_id[0]
+    next_id[0] += 1
+    root_seen[p, 0] = 0.0
+    root_seen[p, 1] = 0.0
+    root_seen_time[p] = -1e300  # never estimated yet
+    frames[p] = 0
+    last_time[p] = t
+    assoc[p, :] = -1
+    against[p] = 0
+    walk_velocity[p, :] = 0.0
+    walk_from[p, :] = 0.0
+    walk_started[p] = False
+    init[p, :] = False
+    reject[p, :] = 0
+    offset[p] = 0.0
+    ramp[p, :] = 0
+    untracked[p, :] = 0
+    count[p, :] = 0
+    learned[p, :] = 0.0
+    median_bin[p, :] = 0
+    below_median[p, :] = 0.0
+    hist[p] = 0.0
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def associate(k, t, obs, tracks, people, labels, bones, topology, params, work):
+    """Match every camera's bodies at tick ``k`` to person slots: fills ``work.body_of``
+    ``(P, C)`` (each camera's body slot of each person, -1 none) and marks the people seen."""
+    offset = tracks.offset
+    alive = people.alive
+    assoc = people.assoc
+    last_seen = people.last_seen
+    flags = labels.flags
+    pending = labels.pending
+    body_of = work.body_of
+    taken = work.taken
+    anchored = work.anchored
+    anchor = work.anchor
+    body_ids = obs.body_ids
+    positions = obs.positions
+    states = obs.states
+    body_of[:, :] = -1
+    _anchor_people(t, tracks, people, topology, params, work)
+    n_slots = body_ids.shape[2]
+    for c in range(body_ids.shape[1]):
+        taken[:] = False
+        for b in range(n_slots):
+            body = body_ids[k, c, b]
+            if body < 0:
+                continue
+            cx, cz, ok = _body_centre(positions[k, c, b], states[k, c, b])
+            if not ok:
+                continue
+            chosen = -1
+            for p in range(alive.shape[0]):
+                if alive[p] and assoc[p, c] == body and not taken[p]:
+                    chosen = p
+                    break
+            if chosen < 0:
+                chosen = _nearest_person(cx, cz, people, params, work)
+                if chosen >= 0:
+                    assoc[chosen, c] = body
+                    offset[chosen, c] = 0.0
+                    _expect_labels(chosen, c, obs, tracks, labels, topology, params)
+            if chosen < 0:
+                for p in range(alive.shape[0]):
+                    if not alive[p]:
+                        chosen = p
+                        start_person(p, t, tracks, people, labels, bones)
+                        assoc[p, c] = body
+                        for i in range(flags.shape[2]):
+                            flags[p, c, i] = False
+                            pending[p, c, i] = 0
+                        break
+            if chosen >= 0:
+                taken[chosen] = True
+                body_of[chosen, c] = b
+                last_seen[chosen] = t
+                if not anchored[chosen]:
+                    anchored[chosen] = True
+                    anchor[chosen, 0] = cx
+                    anchor[chosen, 1] = cz

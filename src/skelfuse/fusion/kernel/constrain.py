@@ -1,0 +1,69 @@
+"""Stage 7 of a tick, per person: forget impossible joints, learn bone lengths, constrain.
+
+A joint estimated where no body reaches (further than ``body_radius`` from the torso: a
+filter that lost its way under extreme settings) is forgotten before it can drag its bones;
+the next report starts it afresh. Bone lengths are learned from frames with both ends
+tracked (the fused measurements, not the constrained estimate, which would only confirm
+itself) and the estimate is corrected towards them (:mod:`.bones`). With particles, each
+cloud follows its corrected estimate.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from .bones import constrain_bones, learn_bone_lengths
+from .glitches import far_joints
+
+__all__ = ["constrain_person"]
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _forget_far_joints(p, tracks, topology, params, cloud):
+    x = tracks.x
+    init = tracks.init
+    far = cloud.far
+    core = topology.core
+    far[:, :] = False
+    far_joints(x[p:p + 1, :, :3], init[p:p + 1], core,
+               params.body_radius, far)
+    for j in range(init.shape[1]):
+        if far[0, j]:
+            init[p, j] = False
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def constrain_person(p, tracks, people, bones, topology, params, clouds, tick, cloud):
+    """Person ``p``'s estimate after this tick's updates: impossible joints forgotten,
+    bones learned and constrained (in place in ``tracks``)."""
+    x = tracks.x
+    pc = tracks.pc
+    init = tracks.init
+    frames = people.frames
+    hist = bones.hist
+    count = bones.count
+    median_bin = bones.median_bin
+    below_median = bones.below_median
+    learned = bones.learned
+    measured = tick.measured
+    tracked_now = tick.tracked_now
+    before = cloud.before
+    topology_bones = topology.bones
+    _forget_far_joints(p, tracks, topology, params, cloud)
+    if not params.constrain:
+        return
+    frames[p] += 1
+    learn_bone_lengths(hist[p], count[p], median_bin[p],
+                       below_median[p], learned[p], measured[p],
+                       tracked_now[p], topology_bones, frames[p],
+                       params.min_samples, params.update_every)
+    if clouds is not None:
+        for j in range(x.shape[1]):
+            for a in range(3):
+                before[j, a] = x[p, j, a]
+    constrain_bones(x[p], pc[p], init[p], learned[p], topology_bones,
+                    params.tolerance, params.stiffness, params.sweeps)
+    if clouds is not None:  # the clouds follow the corrected estimates
+        for j in range(x.shape[1]):
+            for a in range(3):
+                clouds.shift[p, j, a] += x[p, j, a] - before[j, a]

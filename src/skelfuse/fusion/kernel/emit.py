@@ -1,0 +1,106 @@
+"""Stage 9 of a tick, per person: what the tick outputs, and the one-frame fixed lag.
+
+A joint is output while it was measured within ``max_prediction`` seconds and its position
+variance stays under ``max_variance``; else it is forgotten until a report starts it again.
+The previous tick's estimate, smoothed with this tick's (one Rauch–Tung–Striebel step,
+:func:`~.kalman.smooth_previous`) and bone-constrained, is the fixed-lag output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .bones import constrain_bones
+from .kalman import smooth_previous
+from .types import FILTER_NONE
+
+__all__ = ["emit", "emit_absent"]
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def emit_absent(k, p, lag, outputs):
+    """Slot ``p`` holds nobody at tick ``k``: no estimate, and the lagged output is the
+    previous tick's estimate as it was (nothing follows it to smooth with)."""
+    lag_person_ids = lag.person_ids
+    ok = lag.ok
+    x = lag.x
+    outputs_person_ids = outputs.person_ids
+    lagged_ids = outputs.lagged_ids
+    positions = outputs.positions
+    lagged = outputs.lagged
+    outputs_person_ids[k, p] = -1
+    lagged_ids[k, p] = lag_person_ids[p]
+    for j in range(ok.shape[1]):
+        for a in range(3):
+            positions[k, p, j, a] = np.nan
+            lagged[k, p, j, a] = x[p, j, a] if ok[p, j] else np.nan
+        ok[p, j] = False
+    lag_person_ids[p] = -1
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _forget_stale(t, p, tracks, params):
+    """Drop joints predicted too long, or too uncertain, to be worth showing."""
+    init = tracks.init
+    last_obs = tracks.last_obs
+    tracks_pc = tracks.pc
+    for j in range(init.shape[1]):
+        if init[p, j] and t - last_obs[p, j] > params.max_prediction:
+            init[p, j] = False
+        pc = tracks_pc[p, j]
+        if init[p, j] and t > last_obs[p, j] and (
+                pc[0, 0] + pc[1, 1] + pc[2, 2] > params.max_variance):
+            init[p, j] = False
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, linear):
+    """Write person ``p``'s estimate at tick ``k`` (``t`` seconds) and the previous tick's
+    smoothed one to ``outputs``, and remember this tick for the next one's smoothing."""
+    init = tracks.init
+    tracks_x = tracks.x
+    tracks_pc = tracks.pc
+    root_seen = people.root_seen
+    root_seen_time = people.root_seen_time
+    people_person_ids = people.person_ids
+    learned = bones.learned
+    lag_person_ids = lag.person_ids
+    lag_x = lag.x
+    lag_pc = lag.pc
+    ok = lag.ok
+    positions = outputs.positions
+    lagged_ids = outputs.lagged_ids
+    lagged = outputs.lagged
+    predicted_x = tick.predicted_x
+    predicted_pc = tick.predicted_pc
+    dt = tick.dt
+    cross = linear.cross
+    inv3 = linear.inv3
+    gain3 = linear.gain3
+    topology_bones = topology.bones
+    root = topology.root
+    if init[p, root]:
+        root_seen[p, 0] = tracks_x[p, root, 0]
+        root_seen[p, 1] = tracks_x[p, root, 2]
+        root_seen_time[p] = t
+    _forget_stale(t, p, tracks, params)
+    for j in range(init.shape[1]):
+        for a in range(3):
+            positions[k, p, j, a] = tracks_x[p, j, a] if init[p, j] else np.nan
+    lagged_ids[k, p] = lag_person_ids[p]
+    # with no filter there is no motion model to smooth with: the previous tick as it was
+    same = lag_person_ids[p] == people_person_ids[p] and params.filter != FILTER_NONE
+    smooth_previous(lagged[k, p], lag_x[p], lag_pc[p], ok[p], same, tracks_x[p],
+                    init[p], predicted_x[p], predicted_pc[p], dt[p],
+                    params.zero_velocity, cross, inv3, gain3)
+    if params.constrain:
+        constrain_bones(lagged[k, p], lag_pc[p], ok[p], learned[p],
+                        topology_bones, params.tolerance, params.stiffness, params.sweeps)
+    lag_person_ids[p] = people_person_ids[p]
+    for j in range(init.shape[1]):
+        ok[p, j] = init[p, j]
+        for a in range(6):
+            lag_x[p, j, a] = tracks_x[p, j, a]
+            for b in range(6):
+                lag_pc[p, j, a, b] = tracks_pc[p, j, a, b]
