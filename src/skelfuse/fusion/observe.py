@@ -1,10 +1,13 @@
-"""Sync, to world, skeleton mapping and the noise model: camera frames in, observations out.
+"""To world, skeleton mapping and the noise model: framesets in, observations out.
 
-The stages before the sequential filter, vectorised over ticks. :func:`frames_for_ticks`
-groups a recording's frames into framesets (one per output tick of :func:`tick_grid`, a
-chunk of ticks at a time), :func:`frames_from_recording` all of them at once, and
-:func:`frames_from_frameset` one live frameset; all end in :func:`observations`, so online
-and offline observations are the same computation.
+The stages between sync and the sequential filter, vectorised over ticks. The sync stage
+(:mod:`skelfuse.sync`) groups camera frames into framesets: offline
+:func:`~skelfuse.sync.framesets.frames_for_ticks` a chunk of ticks of
+:func:`~skelfuse.sync.grid.tick_grid` at a time, live
+:func:`~skelfuse.sync.framesets.frames_from_frameset` one frameset of the
+:class:`~skelfuse.sync.synchroniser.Synchroniser`; both end in :func:`observations`, so
+online and offline observations are the same computation. (The sync names are re-exported
+here for the imports that found them in this module.)
 
 Shapes: ``K`` ticks, ``C`` cameras, ``B`` body slots (the most any camera reported), ``J``
 joints of the fused skeleton. Positions are metres in the world frame.
@@ -12,7 +15,7 @@ joints of the fused skeleton. Positions are metres in the world frame.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,9 +23,15 @@ import numpy as np
 from ..errors import InputError
 from ..model.calibration import Calibration
 from ..model.frames import CameraFrame
-from ..model.recording import NOMINAL_RATE_HZ, STATE_INFERRED, STATE_TRACKED, Recording
+from ..model.recording import STATE_INFERRED, STATE_TRACKED
 from ..model.skeletons import SkeletonDefinition, get_skeleton, joint_mapping, map_joints
-from ..sync.match import match_frames, median_period
+from ..sync.framesets import (
+    RawFrames,
+    frames_for_ticks,
+    frames_from_frameset,
+    frames_from_recording,
+)
+from ..sync.grid import tick_grid
 from .config import FusionConfig, ObservationConfig
 from .kernel.glitches import far_joints
 
@@ -38,22 +47,6 @@ __all__ = [
     "observations",
     "tick_grid",
 ]
-
-
-@dataclass
-class RawFrames:
-    """Framesets for ``K`` ticks, still in each camera's frame and skeleton.
-
-    ``positions[c]`` is ``(K, B_c, J_c, 3)``, ``states[c]`` ``(K, B_c, J_c)``, ``body_ids[c]``
-    ``(K, B_c)``; a camera with no frame at a tick has its slots empty there.
-    """
-
-    tick_times: np.ndarray
-    cameras: list[str]
-    skeletons: list[SkeletonDefinition]
-    positions: list[np.ndarray]
-    states: list[np.ndarray]
-    body_ids: list[np.ndarray]
 
 
 @dataclass
@@ -92,100 +85,6 @@ def fused_skeleton(skeletons: Sequence[SkeletonDefinition]) -> SkeletonDefinitio
     """The skeleton a rig fuses into: the cameras' own if they share one, else Kinect v2."""
     names = {s.name for s in skeletons}
     return skeletons[0] if len(names) == 1 else get_skeleton("kinect_v2")
-
-
-def tick_grid(streams: Sequence, offsets: Sequence[float], rate: float) -> np.ndarray:
-    """``(K,)`` output ticks, seconds on the world clock, covering every camera.
-
-    ``streams`` are camera streams or :class:`~skelfuse.io.source.StreamSource` objects
-    (only their timestamps are used); ``offsets`` their clock offsets (s); ``rate`` the
-    output rate in Hz, 0 for the fastest camera's.
-    """
-    if all(s.timestamps_nominal for s in streams) and not any(offsets):
-        # synchronised files without timestamps: output frame k is input frame k
-        return np.arange(max(s.n_frames for s in streams)) / NOMINAL_RATE_HZ
-    period = 1.0 / rate if rate else min(median_period(s.timestamps) for s in streams)
-    start = min(s.timestamps[0] + o for s, o in zip(streams, offsets, strict=True))
-    end = max(s.timestamps[-1] + o for s, o in zip(streams, offsets, strict=True))
-    count = int(np.floor((end - start) / period + 0.5)) + 1
-    frames = sum(s.n_frames for s in streams)
-    if count > 4 * frames + 1000:
-        raise InputError(
-            f"the cameras' clocks, after their time_offset, span {end - start:.0f} s but hold "
-            f"only {frames} frames: check the calibration's time_offset values")
-    return start + period * np.arange(count)
-
-
-def frames_for_ticks(streams: Sequence, ticks: np.ndarray, offsets: Sequence[float]
-                     ) -> RawFrames:
-    """The frameset of each tick in ``ticks`` (the sync stage), reading from each camera
-    only the frames those ticks need.
-
-    ``streams`` are :class:`~skelfuse.io.source.StreamSource` objects; each tick takes each
-    camera's nearest frame within half a frame period of it (clock offsets applied), and a
-    camera with no such frame contributes nothing at that tick. The same ticks give the
-    same framesets however the recording is cut into calls.
-    """
-    positions, states, ids = [], [], []
-    for stream, offset in zip(streams, offsets, strict=True):
-        index = match_frames(stream.timestamps, ticks, time_offset=offset)
-        have = index >= 0
-        slots, joints = stream.body_ids.shape[1], stream.n_joints
-        if not have.any():
-            positions.append(np.full((ticks.size, slots, joints, 3), np.nan))
-            states.append(np.zeros((ticks.size, slots, joints), np.uint8))
-            ids.append(np.full((ticks.size, slots), -1, np.int64))
-            continue
-        first, last = int(index[have].min()), int(index[have].max()) + 1
-        frames = stream.frames(first, last)
-        take = np.where(have, index - first, 0)
-        p = frames.positions[take]
-        s = frames.states[take]
-        b = frames.body_ids[take]
-        p[~have] = np.nan
-        s[~have] = 0
-        b[~have] = -1
-        positions.append(p)
-        states.append(s)
-        ids.append(b)
-    return RawFrames(np.asarray(ticks, np.float64), [s.name for s in streams],
-                     [s.skeleton for s in streams], positions, states, ids)
-
-
-def frames_from_recording(
-    recording: Recording, calibration: Calibration, rate: float = 0.0
-) -> RawFrames:
-    """Group a whole recording into one frameset per output tick (see
-    :func:`frames_for_ticks` and :func:`tick_grid`)."""
-    from ..io.source import StreamSource
-
-    streams = [StreamSource.from_stream(s) for s in recording.streams()]
-    offsets = [calibration.camera(s.name).time_offset for s in streams]
-    return frames_for_ticks(streams, tick_grid(streams, offsets, rate), offsets)
-
-
-def frames_from_frameset(
-    time: float, frameset: Mapping[str, CameraFrame | None], cameras: Sequence[str],
-    skeletons: Sequence[SkeletonDefinition],
-) -> RawFrames:
-    """One live frameset (camera name -> its frame, or None) as ``K = 1`` raw frames."""
-    positions, states, ids = [], [], []
-    for name, skeleton in zip(cameras, skeletons, strict=True):
-        frame = frameset.get(name)
-        if frame is None:
-            positions.append(np.full((1, 0, skeleton.n_joints, 3), np.nan))
-            states.append(np.zeros((1, 0, skeleton.n_joints), np.uint8))
-            ids.append(np.full((1, 0), -1, np.int64))
-            continue
-        p = np.asarray(frame.positions, dtype=np.float64)
-        if p.ndim != 3 or p.shape[1:] != (skeleton.n_joints, 3):
-            raise InputError(f"camera {name!r}: expected positions (B, {skeleton.n_joints}, 3), "
-                             f"got {p.shape}")
-        positions.append(p[None])
-        states.append(np.asarray(frame.states, dtype=np.uint8)[None])
-        ids.append(np.asarray(frame.body_ids, dtype=np.int64)[None])
-    return RawFrames(np.array([float(time)]), list(cameras), list(skeletons), positions,
-                     states, ids)
 
 
 def observations(

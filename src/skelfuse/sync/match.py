@@ -5,6 +5,11 @@ from the calibration, INTERFACES.md) is added to put them on the world clock, wh
 ticks live. Each tick takes the camera frame nearest to it in time, or none (``-1``) when the
 nearest is further than a tolerance away, so a dropped frame leaves its tick empty instead of
 repeating a neighbour, and a camera that died contributes nothing rather than stale frames.
+
+:func:`match_frames` is *the* rule: offline (:func:`~skelfuse.sync.framesets.frames_for_ticks`,
+a chunk of ticks against a whole stream) and live
+(:class:`~skelfuse.sync.synchroniser.Synchroniser`, the ticks that are due against the frames
+it holds) both call it, so they cannot choose different frames.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import numpy as np
 
 from ..model.recording import NOMINAL_RATE_HZ
 
-__all__ = ["NO_FRAME", "match_frames", "median_period", "take_frames"]
+__all__ = ["NO_FRAME", "default_tolerance", "match_frames", "median_period", "take_frames"]
 
 #: Frame index meaning "no frame within the tolerance".
 NO_FRAME = -1
@@ -28,6 +33,13 @@ def median_period(times: np.ndarray) -> float:
     if times.shape[0] < 2:
         return 1.0 / NOMINAL_RATE_HZ
     return float(np.median(np.diff(times)))
+
+
+def default_tolerance(times: np.ndarray) -> float:
+    """Seconds: half the median period of a camera's ``(T,)`` timestamps (seconds), the
+    matching tolerance of :func:`match_frames` unless one is given. Half a period is the
+    widest that never lets one frame stand for the tick of a dropped neighbour."""
+    return 0.5 * median_period(times)
 
 
 def match_frames(
@@ -49,7 +61,7 @@ def match_frames(
         ``time_offset``).
     tolerance:
         Largest distance in seconds between a tick and the frame that stands for it. Default:
-        half the camera's median frame period (:func:`median_period`), so every tick of a
+        half the camera's median frame period (:func:`default_tolerance`), so every tick of a
         camera running at the tick rate finds its own frame and a dropped frame's tick finds
         none. Ties between two frames go to the earlier one.
 
@@ -65,7 +77,7 @@ def match_frames(
     if tick_times.ndim != 1:
         raise ValueError(f"tick_times: expected (K,), got {tick_times.shape}")
     if tolerance is None:
-        tolerance = 0.5 * median_period(camera_times)
+        tolerance = default_tolerance(camera_times)
     if tolerance < 0 or not np.isfinite(tolerance):
         raise ValueError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
     out = np.full(tick_times.shape, NO_FRAME, dtype=np.intp)
