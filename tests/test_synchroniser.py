@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from conftest import shared
+from conftest import make_stream, shared
 from skelfuse.errors import InputError
 from skelfuse.io.source import StreamSource
 from skelfuse.model.frames import CameraFrame
@@ -85,11 +87,12 @@ def _offline_indices(streams, offsets) -> tuple[np.ndarray, dict[str, np.ndarray
     return ticks, picked
 
 
-def _feed(streams, offsets, delay: float = 0.0, seed: int = 0, **kwargs):
+def _feed(streams, offsets, delay: float = 0.0, seed: int = 0, asked: float = 1.0, **kwargs):
     """Push every frame of ``streams`` into a synchroniser, each arriving ``U(0, delay)``
     seconds after its capture (world clock), cameras interleaved in arrival order; ``due``
-    after every push, ``flush`` at the end. Returns the synchroniser, the ticks handed out
-    and the frame index each camera had at each tick."""
+    after a share ``asked`` of the pushes, ``flush`` at the end. Returns the synchroniser,
+    the ticks handed out, the frame index each camera had at each tick, and what it handed
+    out."""
     sync = Synchroniser(
         [s.name for s in streams], period=grid_period(streams, 0.0),
         offsets={s.name: o for s, o in zip(streams, offsets, strict=True)},
@@ -105,7 +108,8 @@ def _feed(streams, offsets, delay: float = 0.0, seed: int = 0, **kwargs):
     out = []
     for now, name, frame in arrivals:
         sync.push(name, frame)
-        out += sync.due(now)
+        if rng.random() < asked:
+            out += sync.due(now)
     out += sync.flush()
     ticks = np.array([t for t, _ in out])
     picked = {s.name: np.array([-1 if f[s.name] is None else which[id(f[s.name])]
@@ -158,6 +162,24 @@ def test_what_the_fuser_receives_is_the_offline_input(faulty_rig):
             np.testing.assert_array_equal(live.positions[c][0], offline.positions[c][k, :b])
             np.testing.assert_array_equal(live.body_ids[c][0], offline.body_ids[c][k, :b])
             assert b or (offline.body_ids[c][k] < 0).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.lists(st.floats(0.02, 0.05), min_size=1, max_size=60), min_size=1,
+                max_size=3),
+       st.lists(st.floats(-0.2, 0.2), min_size=3, max_size=3),
+       st.floats(0.0, 0.05), st.floats(0.05, 1.0), st.integers(0, 2**16))
+def test_any_arrival_order_and_polling_gives_each_offline_tick_once(steps, offsets, delay,
+                                                                   asked, seed):
+    """Cameras at irregular rates, clock offsets, network delays up to 50 ms and ``due``
+    asked after only some pushes: still every offline tick once, in order, same frames."""
+    streams = []
+    for c, camera_steps in enumerate(steps):
+        stream = make_stream(f"cam{c}", len(camera_steps), seed=c)
+        stream.timestamps = 3.0 + np.cumsum(camera_steps)
+        streams.append(stream)
+    _assert_same_as_offline(streams, offsets[:len(streams)], delay=delay, seed=seed,
+                            asked=asked, reorder=0.05, deadline=0.1)
 
 
 @pytest.mark.parametrize("session", ["01", "02"])
@@ -213,6 +235,7 @@ def test_a_camera_that_never_sends_holds_ticks_only_to_their_deadline():
     out = sync.due(10.0)
     assert out and all(f["b"] is None and f["a"] is not None for _, f in out)
     assert sync.counts.ticks == 30 and sync.counts.early == 0
+    assert sync.counts.cameras["b"].newest is None and sync.counts.cameras["b"].filled == 0
 
 
 def test_a_late_frame_is_dropped_and_counted_never_reemitted():

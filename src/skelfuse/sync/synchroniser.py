@@ -73,7 +73,7 @@ class CameraCounts:
     filled:
         Ticks handed out with a frame of this camera.
     newest:
-        World time (seconds) of the camera's newest frame (held or late); NaN before its
+        World time (seconds) of the camera's newest frame (held or late); None before its
         first.
     """
 
@@ -83,7 +83,7 @@ class CameraCounts:
     duplicate: int
     overflow: int
     filled: int
-    newest: float
+    newest: float | None
 
     @property
     def dropped(self) -> int:
@@ -182,7 +182,7 @@ class _Camera:
     def counts(self) -> CameraCounts:
         return CameraCounts(self.received, self.late, self.backwards, self.duplicate,
                             self.overflow, self.filled,
-                            self.newest if self.newest > -math.inf else math.nan)
+                            self.newest if self.newest > -math.inf else None)
 
 
 class Synchroniser:
@@ -316,7 +316,8 @@ class Synchroniser:
     def due(self, now: float) -> list[tuple[float, Frameset]]:
         """The ticks ready by world time ``now`` (seconds), in order, each once: those every
         live camera has delivered past, and those whose deadline has passed. Each is
-        ``(tick_time, frameset)``, ``tick_time`` in seconds on the world clock."""
+        ``(tick_time, frameset)``, ``tick_time`` in seconds on the world clock; the ``k``-th
+        pair handed out (counting from 0, over :meth:`due` and :meth:`flush`) is tick ``k``."""
         now = _finite("now", now)
         start = self._grid_start()
         if start is None:
@@ -373,7 +374,7 @@ class Synchroniser:
             if c.backwards:
                 text += f" ({c.backwards} clock reset)"
             if now is not None and self.dead_after is not None:
-                heard = c.newest if not math.isnan(c.newest) else self._first
+                heard = c.newest if c.newest is not None else self._first
                 if math.isfinite(heard) and now - heard > self.dead_after:
                     text += f", newest frame {now - heard:.1f} s old"
             parts.append(text)
