@@ -7,18 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from ..io.registry import format_title
 from ..model.recording import CameraStream, Recording
 
 __all__ = ["describe_camera", "describe_recording", "format_report", "sync_report"]
-
-FORMAT_TITLES = {
-    "ntu": "NTU RGB+D .skeleton",
-    "azure-json": "Azure Kinect Body Tracking JSON",
-    "azure-csv": "Azure Kinect CSV",
-    "nw-ucla": "Northwestern-UCLA Multiview JSON",
-    "csv": "skelfuse CSV",
-    "native": "skelfuse recording",
-}
 
 
 def describe_camera(stream: CameraStream) -> dict[str, Any]:
@@ -141,7 +133,7 @@ def format_report(report: dict[str, Any]) -> str:
     out = []
     for cam in report["cameras"]:
         out.append(f"{cam['name']}  ({cam['path']})" if cam["path"] else cam["name"])
-        out.append(f"  format    {FORMAT_TITLES.get(cam['format'], cam['format'])}")
+        out.append(f"  format    {format_title(cam['format'])}")
         out.append(f"  skeleton  {cam['skeleton']} ({cam['joints']} joints)")
         clock = "no timestamps: 30 Hz assumed" if cam["timestamps_nominal"] else "timestamped"
         rate = cam["rate_hz"]

@@ -1,39 +1,36 @@
 """Readers and writers of every input and output format, chosen by content.
 
-Each format module provides ``sniff(head, path) -> bool`` (does this file look like mine?) and
-``read(path, name) -> list[CameraStream]`` (or, for the native format, a whole
-:class:`~skelfuse.recording.Recording`). :func:`read_recording` turns command-line inputs
-(``PATH`` or ``NAME=PATH``) into one recording.
+Formats live in one registry (:mod:`skelfuse.io.registry`): each says how to ``sniff`` a
+file (does this look like mine?), ``read`` it (``list[CameraStream]``, or for the native
+format a whole :class:`~skelfuse.model.recording.Recording`), optionally ``index`` a long one
+and ``write`` a recording. :func:`detect_format` asks them in turn, :func:`read_recording`
+turns command-line inputs (``PATH`` or ``NAME=PATH``) into one recording, and
+:func:`write` picks the writer by the output's extension.
 """
 
 from __future__ import annotations
 
-import importlib
 import os
 from collections.abc import Sequence
 from os import PathLike, fspath
 
 from ..errors import InputError
 from ..model.recording import MAX_RANGE_M, CameraStream, Recording, limit_range
+from .registry import (
+    FORMATS,
+    STREAM_FORMAT,
+    Format,
+    format_title,
+    get_format,
+    register_format,
+    unregister_format,
+)
 
-__all__ = ["FORMATS", "detect_format", "distinct_inputs", "parse_input", "read_file",
-           "read_recording", "write"]
-
-#: Format name -> module (inside :mod:`skelfuse.io`), in the order they are sniffed.
-FORMATS: dict[str, str] = {
-    "native": "native",
-    "ntu": "ntu",
-    "azure-json": "azure_json",
-    "nw-ucla": "nwucla",
-    "azure-csv": "azure_csv",
-    "csv": "csv",
-}
+__all__ = ["FORMATS", "Format", "detect_format", "distinct_inputs", "format_title",
+           "get_format", "output_format", "parse_input", "read_file", "read_recording",
+           "register_format", "unregister_format", "write"]
 
 _HEAD_BYTES = 4096
-
-
-def _module(fmt: str):
-    return importlib.import_module(f".{FORMATS[fmt]}", __name__)
 
 
 def parse_input(spec: str) -> tuple[str | None, str]:
@@ -66,14 +63,10 @@ def detect_format(path: str | PathLike[str]) -> str:
             "a BVH motion-capture file, not a camera recording: it is motion for "
             "'skelfuse simulate --motion'", path,
         )
-    for fmt in FORMATS:
-        if _module(fmt).sniff(head, path):
-            return fmt
-    raise InputError(
-        "unrecognised format (expected an NTU .skeleton, Azure Kinect JSON or CSV, "
-        "Northwestern-UCLA JSON, skelfuse CSV or a skelfuse recording)",
-        path,
-    )
+    fmt = FORMATS.sniff(head, path)
+    if fmt is None:
+        raise InputError(f"unrecognised format (expected {FORMATS.titles()})", path)
+    return fmt.name
 
 
 def read_file(path: str | PathLike[str], name: str | None = None, *,
@@ -86,7 +79,7 @@ def read_file(path: str | PathLike[str], name: str | None = None, *,
     """
     path = fspath(path)
     fmt = detect_format(path)
-    result = _limited(_module(fmt).read(path, name), max_range, out_of_range, path)
+    result = _limited(get_format(fmt).read(path, name), max_range, out_of_range, path)
     if isinstance(result, Recording):
         if name is not None:
             if len(result.cameras) != 1:
@@ -171,12 +164,9 @@ def read_recording(inputs: Sequence[str | PathLike[str]], *, max_range: float = 
     return Recording.from_streams(streams, calibration=calibration, truth=truth, metadata=metadata)
 
 
-#: Output extension -> the format :func:`write` gives it.
-WRITE_FORMATS = {".csv": "csv", ".skeleton": "skeleton", ".skf": "skf"}
-
-
 def output_format(path: str | PathLike[str], fmt: str | None = None) -> str:
-    """The format to write ``path`` in: ``csv``, ``skeleton`` or ``skf``.
+    """The output name of the format to write ``path`` in (``csv``, ``skeleton``, ``skf``:
+    :attr:`Format.output_name`, what ``convert --to`` takes).
 
     The extension decides; ``fmt`` names it for outputs whose name cannot (``-``, a device,
     a FIFO, a name without one of the extensions), where it defaults to ``csv``. An
@@ -186,19 +176,19 @@ def output_format(path: str | PathLike[str], fmt: str | None = None) -> str:
     from .atomic import is_stream
 
     path = fspath(path)
-    choices = ", ".join(WRITE_FORMATS)
-    if fmt is not None and fmt not in WRITE_FORMATS.values():
-        raise InputError(f"unknown output format {fmt!r} (expected csv, skeleton or skf)")
+    if fmt is not None:
+        FORMATS.writer(fmt)  # an unknown name: the error lists the valid ones
     ext = os.path.splitext(path)[1].lower()
-    named = WRITE_FORMATS.get(ext)
+    named = FORMATS.by_extension(ext)
     if named is not None:
-        if fmt is not None and fmt != named:
+        if fmt is not None and fmt != named.output_name:
             raise InputError(f"the name says {ext} but the format asked for is {fmt}", path)
-        return named
+        return named.output_name
     if fmt is not None:
         return fmt
     if is_stream(path):
-        return "csv"
+        return STREAM_FORMAT
+    choices = ", ".join(FORMATS.extensions())
     raise InputError(f"cannot write {ext or 'a file without an extension'}: name the output "
                      f"{choices} (the extension picks the format)", path)
 
@@ -208,25 +198,10 @@ def write(recording: Recording, path: str | PathLike[str], fmt: str | None = Non
     """Write ``recording`` in the format :func:`output_format` picks (atomically).
 
     ``csv`` is the per-camera CSV layout, ``skeleton`` the NTU format (one Kinect v2 camera),
-    ``skf`` the native recording (``compress`` deflates it).
+    ``skf`` the native recording. ``compress`` deflates a format that can (``skf``); the
+    others ignore it.
     """
     path = fspath(path)
-    fmt = output_format(path, fmt)
-    if fmt == "csv":
-        from .csv import write_camera_csv
-
-        write_camera_csv(recording.streams(), path)
-    elif fmt == "skeleton":
-        from .ntu import write_ntu
-
-        if len(recording.cameras) != 1:
-            raise InputError(
-                f"an NTU .skeleton file holds one camera, the input has {len(recording.cameras)}; "
-                "convert each camera on its own",
-                path,
-            )
-        write_ntu(recording.streams()[0], path)
-    else:
-        from .native import write_native
-
-        write_native(recording, path, compress=compress)
+    writer = FORMATS.writer(output_format(path, fmt))
+    options = {"compress": compress} if "compress" in writer.write_options else {}
+    writer.write(recording, path, **options)

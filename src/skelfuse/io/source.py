@@ -153,7 +153,7 @@ def open_recording(
     (:func:`~skelfuse.io.read_file`). Names, order and errors are those of
     :func:`~skelfuse.io.read_recording`.
     """
-    from . import _module, detect_format, distinct_inputs, read_file
+    from . import detect_format, distinct_inputs, get_format, read_file
 
     if not inputs:
         raise InputError("no input files given")
@@ -162,7 +162,7 @@ def open_recording(
     sources = []
     for name, path in distinct_inputs(inputs):
         fmt = detect_format(path)
-        index = getattr(_module(fmt), "index", None)
+        index = get_format(fmt).index
         if index is not None and os.path.getsize(path) >= stream_bytes:
             parts = index(path, name, max_range=max_range, out_of_range=out_of_range)
             part_calibration = part_truth = None

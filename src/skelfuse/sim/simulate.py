@@ -269,10 +269,8 @@ def _check_folder(output: str, motion, overwrite: bool) -> str:
 
 def _write_simulation(result: SimulationResult, folder: str, export: str | None) -> list[str]:
     """Write a simulation's files into ``folder``; returns their names."""
-    from ..io.csv import write_camera_csv
     from ..io.fused_csv import write_fused_csv
-    from ..io.native import write_native
-    from ..io.ntu import write_ntu
+    from ..io.registry import FORMATS, get_format
 
     recording = result.recording
     written = []
@@ -281,7 +279,7 @@ def _write_simulation(result: SimulationResult, folder: str, export: str | None)
         written.append(name)
         return os.path.join(folder, name)
 
-    write_native(recording, out("recording.skf"), created=None)
+    get_format("native").write(recording, out("recording.skf"), created=None)
     calibration = recording.calibration
     if export == "skeleton":
         # .skeleton files carry no timestamps: their frame k is world frame k, so the
@@ -295,9 +293,11 @@ def _write_simulation(result: SimulationResult, folder: str, export: str | None)
     truth = recording.truth
     write_fused_csv(out("truth.csv"), truth.timestamps, truth.positions, truth.person_ids,
                     truth.skeleton.joint_names)
-    for name, stream in recording.cameras.items():
-        if export == "skeleton":
-            write_ntu(result.full_streams[name], out(f"{name}.skeleton"))
-        elif export == "csv":
-            write_camera_csv([stream], out(f"{name}.csv"))
+    if export is not None:
+        writer = FORMATS.writer(export)
+        for name, stream in recording.cameras.items():
+            # a format without timestamps keeps every frame (dropped ones empty) to stay
+            # in step with the other cameras
+            camera = result.full_streams[name] if export == "skeleton" else stream
+            writer.write(Recording.from_streams([camera]), out(f"{name}.{export}"))
     return written
