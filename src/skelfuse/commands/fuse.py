@@ -2,8 +2,9 @@
 
 Inputs are opened as a :class:`~skelfuse.io.source.RecordingSource` (long files are indexed
 and read back a range of frames at a time), fused a chunk of ticks at a time
-(:meth:`~skelfuse.fusion.fuser.Fuser.chunks`) and written as they come
-(:class:`~skelfuse.io.fused_csv.FusedCsvWriter`), so memory does not grow with the recording.
+(:meth:`~skelfuse.fusion.fuser.Fuser.chunks`) and written as they come, through the sink the
+output names (:func:`~skelfuse.sinks.open_sink`: the fused CSV), so memory does not grow
+with the recording.
 """
 
 from __future__ import annotations
@@ -85,16 +86,18 @@ def fuse_files(
     (:func:`~skelfuse.calibrate.session.calibrate_source`, on at most
     ``calibration_seconds`` of a longer recording), which ``calibrated_here`` reports.
     ``notify(text)`` is told of each long stage as it starts (calibrating, compiling the
-    particle filter), ``notify(None)`` as it ends. The output is the fused-skeleton CSV
-    (INTERFACES.md): world frame, metres. A run that would write no estimate at all raises
-    :class:`InputError` and writes nothing.
+    particle filter), ``notify(None)`` as it ends. ``output`` is a target
+    :func:`~skelfuse.sinks.open_sink` knows; a ``.csv`` name or ``-`` is the fused-skeleton
+    CSV (INTERFACES.md): world frame, metres. A run that would write no estimate at all
+    raises :class:`InputError` and writes nothing.
     """
     from ..calibrate.session import calibrate_source
     from ..fusion.fuser import Fuser
     from ..fusion.warmup import warm_up
-    from ..io.fused_csv import FusedCsvWriter
     from ..io.source import open_recording
+    from ..sinks import Tally, open_sink, resolve_sink
 
+    resolve_sink(output)  # a target no sink writes fails now, not after the fusing
     notify = notify if notify is not None else (lambda text: None)
     started = time.perf_counter()
     source = open_recording(inputs, max_range=max_range, out_of_range=out_of_range)
@@ -129,18 +132,20 @@ def fuse_files(
                "runs)")
         warm_up(fuser.config)
         notify(None)
-    with FusedCsvWriter(output, fuser.skeleton.joint_names) as writer:
+    tally = Tally()
+    with open_sink(output, fuser.skeleton) as sink:
         for chunk in fuser.chunks(source, progress=progress):
-            writer.write(chunk)
-        if writer.frames_written == 0:
+            tally.add_chunk(chunk)
+            sink.write_chunk(chunk)
+        if tally.frames == 0:
             seen = any((s.body_ids >= 0).any() for s in source.streams())
             raise InputError(
                 "nothing to write: no joint of any frame got an estimate (check the "
                 "calibration and the fusion settings)" if seen else
                 "nothing to write: no camera saw anybody in any frame", fspath(output))
     done = time.perf_counter()
-    return FuseResult(cal, calibrated_here, source.camera_names, writer.ticks,
-                      writer.frames_written, writer.people,
+    return FuseResult(cal, calibrated_here, source.camera_names, tally.ticks, tally.frames,
+                      tally.people,
                       {"read": read - started, "calibrate": calibrated - read,
                        "fuse": done - calibrated, "total": done - started})
 

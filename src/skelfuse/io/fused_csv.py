@@ -47,11 +47,13 @@ def write_fused_csv(
 class FusedCsvWriter:
     """Writes fused estimates to the output CSV layout as they come, a chunk at a time.
 
-    Use as a context manager: the file appears, whole, when the block ends without an
-    exception (:func:`~skelfuse.io.atomic.atomic_open`); standard output and FIFOs are
-    streamed to. ``write`` takes :class:`~skelfuse.fusion.offline.FusedChunk` objects in
+    Use as a context manager, or call :meth:`open` and :meth:`close`: the file appears,
+    whole, on a close without an error (:func:`~skelfuse.io.atomic.atomic_open`); a close
+    with one leaves no file and an existing one untouched. Standard output (``-``) and FIFOs
+    are streamed to. ``write`` takes :class:`~skelfuse.model.frames.FusedChunk` objects in
     tick order; frames are numbered from 0 and, within a frame, people follow their order of
     first appearance. Joints positioned to the micrometre, times to the microsecond.
+    :class:`~skelfuse.sinks.CsvSink` is this writer as a sink.
 
     Attributes
     ----------
@@ -80,14 +82,35 @@ class FusedCsvWriter:
     def people(self) -> int:
         return len(self._written)
 
+    def open(self) -> None:
+        """Start the output (its header line)."""
+        context = atomic_open(self.path, "w", encoding="utf-8", newline="\n")
+        self._file = context.__enter__()
+        self._context = context
+        try:
+            self._file.write(",".join(REQUIRED) + "\n")
+        except BaseException as error:
+            self.close(error)
+            raise
+
+    def close(self, error: BaseException | None = None) -> None:
+        """Finish the output: put the file in place, or, when ``error`` (what ended the
+        writing) is given, remove what was written. A second close does nothing."""
+        context, self._context, self._file = self._context, None, None
+        if context is None:
+            return
+        if error is None:
+            context.__exit__(None, None, None)
+        else:
+            context.__exit__(type(error), error, error.__traceback__)
+
     def __enter__(self) -> FusedCsvWriter:
-        self._context = atomic_open(self.path, "w", encoding="utf-8", newline="\n")
-        self._file = self._context.__enter__()
-        self._file.write(",".join(REQUIRED) + "\n")
+        self.open()
         return self
 
-    def __exit__(self, *exc) -> bool:
-        return bool(self._context.__exit__(*exc))
+    def __exit__(self, kind, error, trace) -> bool:
+        self.close(error)
+        return False
 
     def write(self, chunk) -> None:
         """Append the frames of ``chunk`` (positions ``(K, S, J, 3)`` metres, world frame;

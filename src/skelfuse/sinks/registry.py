@@ -1,0 +1,132 @@
+"""The sink registry: which sink an output target names, and :func:`open_sink`.
+
+A target is one of
+
+- ``-`` (standard output), or a FIFO or device: the fused CSV, streamed;
+- a name that ends in an extension a sink claims (``out.csv``);
+- a sink's name, alone when it takes no argument (``memory``), or as ``NAME:ARGUMENT``
+  (``csv:/tmp/fused``, and next ``websocket:8765``, ``vmc:127.0.0.1:39539``).
+
+A sink's name wins over a file of that name. The live hub adds its sinks (WebSocket feed,
+LSL outlet, VMC/OSC, viewer) with one :func:`register_sink` each::
+
+    register_sink(SinkKind("websocket", "WebSocket feed of the fused people", (),
+                           WebSocketSink, argument="PORT"))
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from os import PathLike, fspath
+from typing import Any
+
+from ..errors import InputError
+from ..io.atomic import is_stream
+from ..io.registry import Registry, one_of
+from ..model.skeletons import SkeletonDefinition
+from .base import Sink
+from .csv import CsvSink
+from .memory import MemorySink
+
+__all__ = ["SINKS", "STREAM_SINK", "SinkKind", "open_sink", "register_sink", "resolve_sink",
+           "unregister_sink"]
+
+#: The sink that writes ``-`` (standard output), FIFOs and devices.
+STREAM_SINK = "csv"
+
+
+@dataclass(frozen=True)
+class SinkKind:
+    """One kind of sink, as the registry knows it.
+
+    Attributes
+    ----------
+    name:
+        What a target calls it (``csv`` in ``csv:PATH``, ``memory``).
+    title:
+        For people (``"fused-skeleton CSV"``).
+    extensions:
+        Output names ending in these (lower case, with the dot) go to this sink, the whole
+        name its argument.
+    make:
+        ``make(argument, **options) -> Sink`` (``make(**options)`` when ``argument`` is
+        None): a sink not yet opened.
+    argument:
+        What the sink needs after ``NAME:`` (``"PATH"``, ``"PORT"``), or None when it
+        takes nothing.
+    """
+
+    name: str
+    title: str
+    extensions: tuple[str, ...]
+    make: Callable[..., Sink]
+    argument: str | None = None
+
+    @property
+    def usage(self) -> str:
+        """How a target names it: ``csv:PATH``, ``memory``."""
+        return self.name if self.argument is None else f"{self.name}:{self.argument}"
+
+
+#: Every sink, by name.
+SINKS: Registry[SinkKind] = Registry("sink")
+
+
+def register_sink(kind: SinkKind) -> SinkKind:
+    """Add ``kind`` to :data:`SINKS` (a name or extension already taken: ``ValueError``)."""
+    if ":" in kind.name or kind.name == "-":
+        raise ValueError(f"sink name {kind.name!r}: no ':' and not '-'")
+    return SINKS.register(kind)
+
+
+def unregister_sink(name: str) -> SinkKind:
+    """Remove the sink called ``name`` from :data:`SINKS` and return it."""
+    return SINKS.unregister(name)
+
+
+def resolve_sink(target: str | PathLike[str]) -> tuple[SinkKind, str | None]:
+    """The sink ``target`` names and its argument (see the module docstring); anything
+    else is an :class:`InputError` listing what a target may be."""
+    target = fspath(target)
+    if is_stream(target):
+        return SINKS.lookup(STREAM_SINK), target
+    name, colon, argument = target.partition(":")
+    kind = SINKS.get(name)
+    if kind is not None:
+        if kind.argument is None and colon:
+            raise InputError(f"the {name} sink takes no argument: write {name}", target)
+        if kind.argument is not None and not argument:
+            raise InputError(f"the {name} sink needs a {kind.argument}: write {kind.usage}",
+                             target)
+        return kind, argument if kind.argument is not None else None
+    ext = os.path.splitext(target)[1].lower()
+    kind = SINKS.by_extension(ext)
+    if kind is not None:
+        return kind, target
+    choices = [f"a name ending in {ext}" for ext in SINKS.extensions()]
+    choices += ["- (standard output)", *(kind.usage for kind in SINKS.values())]
+    raise InputError(f"no sink writes {ext or 'a name without an extension'} (expected "
+                     f"{one_of(choices)})", target)
+
+
+def open_sink(target: str | PathLike[str], skeleton: SkeletonDefinition, *,
+              rate: float | None = None, **options: Any) -> Sink:
+    """The sink ``target`` names (:func:`resolve_sink`), opened for ``skeleton``'s joints
+    at ``rate`` ticks per second; ``options`` go to its maker. Use it as a context
+    manager, so that an error inside the block leaves no partial output::
+
+        with open_sink("fused.csv", fuser.skeleton) as sink:
+            for chunk in fuser.chunks(recording):
+                sink.write_chunk(chunk)
+    """
+    kind, argument = resolve_sink(target)
+    sink = kind.make(**options) if kind.argument is None else kind.make(argument, **options)
+    sink.open(skeleton, rate=rate)
+    return sink
+
+
+register_sink(SinkKind("csv", "fused-skeleton CSV (frame,time,body,joint,x,y,z)", (".csv",),
+                       CsvSink, argument="PATH"))
+register_sink(SinkKind("memory", "in memory, as one PoseSequence", (), MemorySink))
