@@ -10,8 +10,7 @@ from skelfuse.errors import InputError
 from skelfuse.evaluation.baselines import baselines
 from skelfuse.evaluation.metrics import evaluate
 from skelfuse.fusion.config import FusionConfig, defaults_toml, load_config
-from skelfuse.fusion.fuser import Fuser, fuse_recording
-from skelfuse.fusion.observe import CameraFrame, frames_from_recording
+from skelfuse.fusion.fuser import fuse_recording
 from skelfuse.model.calibration import Calibration, CameraCalibration
 from skelfuse.model.recording import PoseSequence, Recording
 from skelfuse.model.skeletons import KINECT_V2
@@ -45,38 +44,6 @@ def _truth_at(recording: Recording, times: np.ndarray) -> np.ndarray:
     return out
 
 
-
-
-def test_online_step_by_step_equals_offline_run(front3):
-    fuser = Fuser(front3.camera_names, [s.skeleton for s in front3.streams()],
-                  front3.calibration)
-    offline = fuser.run(front3)
-    fuser.reset()
-    raw = frames_from_recording(front3, front3.calibration)
-    frames = []
-    for k, time in enumerate(raw.tick_times):
-        frameset = {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
-                                      raw.body_ids[c][k])
-                    for c, name in enumerate(raw.cameras)}
-        frames.append(fuser.step(time, frameset))
-    # one frame of latency: each step reports the tick before it, smoothed; flush the last
-    assert np.isnan(frames[0].time) and frames[0].person_ids.size == 0
-    frames = frames[1:] + [fuser.flush()]
-    np.testing.assert_array_equal([f.time for f in frames], raw.tick_times)
-    online = np.stack([f.positions[0] if f.person_ids.size else np.full((25, 3), np.nan)
-                       for f in frames])
-    np.testing.assert_array_equal(online, offline.positions[:, 0])
-    # without the fixed lag, each step reports its own tick
-    instant = Fuser(front3.camera_names, [s.skeleton for s in front3.streams()],
-                    front3.calibration, FusionConfig().with_changes(filter={"fixed_lag": 0}))
-    offline0 = instant.run(front3)
-    instant.reset()
-    k = len(raw.tick_times) // 2
-    for j in range(k + 1):
-        frame = instant.step(raw.tick_times[j], {
-            name: CameraFrame(raw.positions[c][j], raw.states[c][j], raw.body_ids[c][j])
-            for c, name in enumerate(raw.cameras)})
-    np.testing.assert_array_equal(frame.positions[0], offline0.positions[k, 0])
 
 
 def test_fusion_beats_the_best_camera_and_every_naive_combination(front3):

@@ -20,6 +20,7 @@ from ..model.calibration import Calibration
 from ..model.frames import CameraFrame, FusedFrame
 from ..model.recording import PoseSequence, Recording
 from ..model.skeletons import SkeletonDefinition, get_skeleton
+from ..sync.synchroniser import Synchroniser
 from . import state
 from .config import FusionConfig
 from .observe import (
@@ -85,7 +86,29 @@ class Fuser:
     def reset(self) -> None:
         """Forget everyone: the next tick starts afresh."""
         self._state = state.allocate(self.config, self.skeleton, len(self.cameras))
-        self._previous: FusedFrame | None = None
+        self._online = PostProcess(self.config, self.skeleton, smooth=False)
+        self._sync: Synchroniser | None = None
+
+    def set_config(self, config: FusionConfig) -> None:
+        """Retune the running fuser: the next tick uses ``config``, and every person, id,
+        label and filter state is kept wherever the change allows (noise, gates, rule,
+        constraints on or off, labels and mirror flags, particle count: all of them; a new
+        motion model starts only the velocities afresh; see :func:`state.retune`). A change
+        of the filter kind or of the fixed lag drops the one tick held for the lag."""
+        old = self.config
+        if config == old:
+            return
+        from .memory import check_memory
+
+        check_memory(*state.needed_bytes(config, self.skeleton, len(self.cameras)))
+        self._state = state.retune(self._state, old, config, self.skeleton, len(self.cameras))
+        self.config = config
+        self._topology, self._params = state.kernel_inputs(self.skeleton, config)
+        if (config.filter.kind, config.filter.fixed_lag) != (old.filter.kind,
+                                                             old.filter.fixed_lag):
+            self._online = PostProcess(config, self.skeleton, smooth=False)
+        else:
+            self._online.config = config
 
     def learned_bone_lengths(self) -> dict[int, np.ndarray]:
         """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
@@ -98,29 +121,65 @@ class Fuser:
         return state.rescued_share(self._state)
 
     # ----- online -----------------------------------------------------------------------
-    def step(self, time: float, frameset: Mapping[str, CameraFrame | None]) -> FusedFrame:
+    def step(self, time: float, frameset: Mapping[str, CameraFrame | None]
+             ) -> FusedFrame | None:
         """Fuse one tick: each camera's frame (or None when it has none) at world time
-        ``time`` (seconds; each camera's ``time_offset`` already applied by the caller)."""
+        ``time`` (seconds). Returns the fused frame that is final now, or None: with the
+        one-frame fixed lag (the default) each step returns the tick before it, smoothed with
+        this tick's measurements, so the first step returns None; :meth:`flush` returns the
+        last. The same post-processing as :meth:`run` (the lag, the Holt and One Euro
+        baselines), so a session of steps gives exactly what ``run`` gives."""
         raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
-        out, out_ids, lagged, lagged_ids, _ = self._advance(prepared, store=False)
-        present = out_ids[0] >= 0
-        current = FusedFrame(float(time), out[0, present], out_ids[0, present])
-        if self.config.filter.fixed_lag == 0:
-            return current
-        # one frame of latency: the previous tick, smoothed with this tick's measurements
-        previous, self._previous = self._previous, current
-        if previous is None:
-            return FusedFrame(float("nan"), np.zeros((0, self.skeleton.n_joints, 3)),
-                              np.zeros(0, np.int64))
-        keep = np.isin(lagged_ids[0], previous.person_ids) & (lagged_ids[0] >= 0)
-        return FusedFrame(previous.time, lagged[0, keep], lagged_ids[0, keep])
+        out, out_ids, lagged, lagged_ids, stored = self._advance(prepared, store=False)
+        ready = list(self._online.push(prepared.tick_times, out, out_ids, lagged, lagged_ids,
+                                       stored))
+        return _frame(ready[0]) if ready else None
+
+    def listen(self, **options) -> Synchroniser:
+        """Start taking camera frames one at a time (:meth:`push`, :meth:`poll`): a
+        :class:`~skelfuse.sync.synchroniser.Synchroniser` with this fuser's cameras and the
+        calibration's clock offsets, ticking at ``config.rate`` (30 Hz when that is 0, the
+        cameras' own, which live has no recording to read from) unless ``options`` (the
+        synchroniser's keywords: ``period``, ``deadline``, ``tolerances`` ...) say otherwise.
+        Returns it, for its counters."""
+        if "period" not in options and "rate" not in options:
+            options["rate"] = self.config.rate or 30.0
+        self._sync = Synchroniser.from_calibration(self.cameras, self.calibration, **options)
+        return self._sync
+
+    def push(self, camera: str, frame: CameraFrame) -> None:
+        """One camera's frame as it arrives, stamped (``frame.time``) on the camera's own
+        clock: the fuser applies the calibration's clock offset and groups frames into
+        ticks (late, out of order or from a dead camera: see :meth:`listen`)."""
+        if self._sync is None:
+            self.listen()
+        self._sync.push(camera, frame)
+
+    def poll(self, now: float) -> list[FusedFrame]:
+        """Fuse every tick that is due by world time ``now`` (seconds): the fused frames
+        that are final, in order (see :meth:`step`)."""
+        if self._sync is None:
+            return []
+        return [frame for time, frameset in self._sync.due(now)
+                if (frame := self.step(time, frameset)) is not None]
+
+    def finish(self) -> list[FusedFrame]:
+        """End of a live session: fuse every tick still waiting, then flush the lag."""
+        frames = []
+        if self._sync is not None:
+            frames = [frame for time, frameset in self._sync.flush()
+                      if (frame := self.step(time, frameset)) is not None]
+            self._sync = None
+        last = self.flush()
+        return frames + ([last] if last is not None else [])
 
     def flush(self) -> FusedFrame | None:
-        """With a one-frame fixed lag, the last tick's estimate (unsmoothed: no tick
-        follows it); None when there is none pending. Call at the end of a live session."""
-        previous, self._previous = self._previous, None
-        return previous
+        """The tick still held for the fixed lag (unsmoothed: no tick follows it), or None.
+        Call at the end of a live session."""
+        ready = list(self._online.flush())
+        self._online = PostProcess(self.config, self.skeleton, smooth=False)
+        return _frame(ready[0]) if ready else None
 
     # ----- offline ----------------------------------------------------------------------
     def run(self, recording: Recording | RecordingSource, *, progress=None) -> PoseSequence:
@@ -189,6 +248,12 @@ class Fuser:
         stored = {"xs_f": out.filtered_x, "ps_f": out.filtered_pc, "xs_p": out.predicted_x,
                   "ps_p": out.predicted_pc, "dts": out.dts}
         return out.positions, out.person_ids, out.lagged, out.lagged_ids, stored
+
+
+def _frame(chunk: FusedChunk) -> FusedFrame:
+    """A one-tick chunk as the fused frame of the people present."""
+    present = chunk.ids[0] >= 0
+    return FusedFrame(float(chunk.times[0]), chunk.positions[0, present], chunk.ids[0, present])
 
 
 def fuse_recording(

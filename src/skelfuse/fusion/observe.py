@@ -15,6 +15,7 @@ joints of the fused skeleton. Positions are metres in the world frame.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -127,8 +128,7 @@ def observations(
     positions[absent] = np.nan
     seen = states > 0
     count = seen.sum(axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scores = np.where(count > 0, (states == STATE_TRACKED).sum(axis=-1) / joints, 0.0)
+    scores = np.where(count > 0, (states == STATE_TRACKED).sum(axis=-1) / joints, 0.0)
     sigmas = _sigmas(config.observation, skeleton, states, depth, scores)
     return Observations(raw.tick_times, positions, states, ids, scores, sigmas,
                         camera_positions)
@@ -145,7 +145,7 @@ def _glitches(positions: np.ndarray, seen: np.ndarray, radius: float,
     a person's association and estimate metres away."""
     joints = seen.shape[-1]
     out = np.zeros(seen.shape, np.bool_)
-    core = np.array([group == "torso" for group in skeleton.groups])
+    core = _torso(skeleton)
     far_joints(np.ascontiguousarray(positions).reshape(-1, joints, 3),
                np.ascontiguousarray(seen).reshape(-1, joints), core, float(radius),
                out.reshape(-1, joints))
@@ -179,11 +179,24 @@ MIN_SIGMA = 0.005
 MAX_SIGMA = 0.5
 
 
+@functools.lru_cache(maxsize=64)
+def _torso(skeleton: SkeletonDefinition) -> np.ndarray:
+    """``(J,)`` bool: the skeleton's torso joints (shared: not to be written)."""
+    return np.array([group == "torso" for group in skeleton.groups])
+
+
+@functools.lru_cache(maxsize=64)
+def _group_scales(skeleton: SkeletonDefinition, scales: tuple) -> np.ndarray:
+    """``(J,)`` each joint's noise scale from its group's (shared: not to be written)."""
+    table = dict(scales)
+    return np.array([table[g] for g in skeleton.groups])
+
+
 def _sigmas(model: ObservationConfig, skeleton: SkeletonDefinition, states: np.ndarray,
             depth: np.ndarray, scores: np.ndarray) -> np.ndarray:
     """``(K, C, B, J)`` σ across the ray (metres), all factors but the facing angle."""
-    group = np.array([model.group_scale[g] for g in skeleton.groups])
-    z = np.clip(np.nan_to_num(depth, nan=model.reference_depth), 0.3, None)
+    group = _group_scales(skeleton, tuple(sorted(model.group_scale.items())))
+    z = np.clip(np.where(np.isnan(depth), model.reference_depth, depth), 0.3, None)
     sigma = model.tracked_sigma * group * (z / model.reference_depth) ** model.depth_exponent
     sigma = sigma * np.where(states == STATE_INFERRED, model.inferred_factor, 1.0)
     sigma = sigma * (1.0 + model.score_gain * (1.0 - scores))[..., None]

@@ -44,11 +44,13 @@ SMOOTH_LOOKAHEAD = 300
 class PostProcess:
     """Turns the tick loop's chunks into final estimates (see the module docstring)."""
 
-    def __init__(self, config: FusionConfig, skeleton: SkeletonDefinition) -> None:
+    def __init__(self, config: FusionConfig, skeleton: SkeletonDefinition, *,
+                 smooth: bool | None = None) -> None:
         self.config = config
         self.skeleton = skeleton
         kind = config.filter.kind
-        self.smooth = config.filter.smooth and kind == "kalman"
+        # online (Fuser.step) there is no future to smooth with: smooth=False
+        self.smooth = config.filter.smooth and kind == "kalman" and smooth is not False
         self.lag = bool(config.filter.fixed_lag) and not self.smooth
         self.baseline = _PersonSmoother(kind) if kind in ("holt", "one-euro") else None
         self._held: FusedChunk | None = None  # the last tick, waiting for its lagged estimate
@@ -74,7 +76,8 @@ class PostProcess:
             keep = lagged_ids[0] == held.ids[0]
             held.positions[0][keep] = lagged[0][keep]
             yield self._finish(held)
-        self._held = FusedChunk(times[-1:], out[-1:].copy(), out_ids[-1:])
+        # (copies: online, the loop's output buffers are reused by the next step)
+        self._held = FusedChunk(times[-1:].copy(), out[-1:].copy(), out_ids[-1:].copy())
         if len(current) > 1:
             yield self._finish(FusedChunk(times[:-1], positions[:-1], out_ids[:-1]))
 

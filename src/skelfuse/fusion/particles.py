@@ -44,8 +44,8 @@ from .config import ESTIMATORS
 from .draws import RESAMPLERS, fill_normals, normal, resample, seed_states
 from .kernel.kalman import inverse3, update
 
-__all__ = ["ESTIMATORS", "RESAMPLERS", "advance_person", "follow_moves", "seed_states",
-           "swap_clouds"]
+__all__ = ["ESTIMATORS", "RESAMPLERS", "advance_person", "draw_clouds", "follow_moves",
+           "seed_states", "swap_clouds"]
 
 
 # 2^f on [0, 1): a degree-5 polynomial fitted for relative error (1.6e-7)
@@ -512,3 +512,18 @@ def _swap_rows(array, j, k):
     kept = array[j].copy()
     array[j] = array[k]
     array[k] = kept
+
+
+@njit(cache=True)
+def draw_clouds(parts, logw, states, shift, uniform, x, pc, init):
+    """Every estimated joint's cloud ``parts`` ``(P, J, D, N)`` drawn afresh from its
+    Gaussian ``x`` ``(P, J, 6)``, ``pc`` ``(P, J, 6, 6)`` (a fuser switched to the particle
+    filter, or to another particle count, keeps its estimates this way)."""
+    for p in range(parts.shape[0]):
+        for j in range(parts.shape[1]):
+            if init[p, j]:
+                _draw(parts[p, j], logw[p, j], x[p, j], pc[p, j], states[p, j])
+                uniform[p, j] = True
+                for a in range(6):
+                    shift[p, j, a] = 0.0
+

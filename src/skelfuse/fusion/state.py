@@ -42,10 +42,10 @@ from .kernel.types import (
     Work,
     work_arrays,
 )
-from .observe import Observations, drop_impossible
+from .observe import Observations
 
 __all__ = ["KernelState", "advance", "allocate", "kernel_inputs", "learned_bone_lengths",
-           "needed_bytes", "rescued_share"]
+           "needed_bytes", "rescued_share", "retune"]
 
 #: The filter kinds that estimate nothing themselves: the kernel fuses each tick's reports
 #: and (for Holt and One Euro) the baselines smooth them afterwards.
@@ -64,6 +64,12 @@ class KernelState:
     lag: Lag
     clouds: Clouds | None  # the particle filter only
     work: Work
+    #: The compiled loop's entry point for these argument types, once found (calling it
+    #: directly skips numba's dispatch, which types every array of every tuple each call:
+    #: about 30 µs, a tenth of an online step)
+    entry: object = None
+    #: Output buffers of one-tick calls (online steps), reused: every cell is written
+    one_tick: Outputs | None = None
 
 
 def filter_code(config: FusionConfig) -> int:
@@ -192,6 +198,60 @@ def allocate(config: FusionConfig, skeleton: SkeletonDefinition, n_cameras: int
     )
 
 
+def retune(old_state: KernelState, old: FusionConfig, new: FusionConfig,
+           skeleton: SkeletonDefinition, n_cameras: int) -> KernelState:
+    """The running state carried over to configuration ``new``: every person, id, label
+    and filter state is kept wherever the change allows.
+
+    A change of ``max_people`` keeps the first slots (the people beyond are dropped); a
+    change of motion model starts only the velocities afresh; a switch to the particle
+    filter, or to another particle count, draws each joint's cloud from its current
+    Gaussian estimate. Everything else (noise, gates, rule, constraints, labels) lives in the
+    parameters alone."""
+    state = old_state
+    state.entry = None  # the argument types may change (particle clouds)
+    state.one_tick = None
+    if new.association.max_people != old.association.max_people:
+        state = allocate(new, skeleton, n_cameras)
+        keep = min(new.association.max_people, old.association.max_people)
+        for name in ("tracks", "people", "labels", "bones", "lag"):
+            target, source = getattr(state, name), getattr(old_state, name)
+            for field in target._fields:
+                into, out = getattr(target, field), getattr(source, field)
+                if field == "next_id":  # ids go on from where they were
+                    into[:] = out
+                else:
+                    into[:keep] = out[:keep]
+    if new.filter.motion != old.filter.motion:
+        _restart_velocities(state, new)
+    clouds_changed = (particle_shape(new) != particle_shape(old)
+                      or new.particles.seed != old.particles.seed)
+    if new.filter.kind != "particle":
+        state.clouds = None
+    elif state.clouds is None or clouds_changed or state is not old_state:
+        people, joints = new.association.max_people, skeleton.n_joints
+        state.clouds = allocate_clouds(new, people, joints)
+        c, t = state.clouds, state.tracks
+        particles.draw_clouds(c.parts, c.logw, c.states, c.shift, c.uniform, t.x, t.pc, t.init)
+    else:  # the same clouds, other parameters
+        state.clouds = state.clouds._replace(**_cloud_params(new))
+    return state
+
+
+def _restart_velocities(state: KernelState, config: FusionConfig) -> None:
+    """A new motion model: every velocity starts at rest, uncorrelated with its position,
+    with the starting velocity spread (none under the zero-velocity model)."""
+    variance = 0.0 if config.filter.motion == "zero-velocity" else \
+        float(config.filter.start_velocity_sd) ** 2
+    for x, pc, ok in ((state.tracks.x, state.tracks.pc, state.tracks.init),
+                      (state.lag.x, state.lag.pc, state.lag.ok)):
+        x[..., 3:] = 0.0
+        pc[..., 3:, :] = 0.0
+        pc[..., :, 3:] = 0.0
+        for a in range(3, 6):
+            pc[..., a, a] = np.where(ok, variance, 0.0)
+
+
 def learned_bone_lengths(state: KernelState) -> dict[int, np.ndarray]:
     """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
     people = state.people
@@ -218,28 +278,41 @@ def advance(topology: Topology, params: Params, state: KernelState, prepared: Ob
     measurements, and the filter's states for the RTS smoother (empty unless ``store``).
     """
     ticks_n = prepared.tick_times.shape[0]
-    people = config.association.max_people
-    joints = skeleton.n_joints
-    shape = (ticks_n, people, joints) if store else (0, people, joints)
-    outputs = Outputs(
-        positions=np.full((ticks_n, people, joints, 3), np.nan),
-        person_ids=np.full((ticks_n, people), -1, np.int64),
-        lagged=np.full((ticks_n, people, joints, 3), np.nan),
-        lagged_ids=np.full((ticks_n, people), -1, np.int64), store=store,
-        filtered_x=np.zeros((*shape, 6)), filtered_pc=np.zeros((*shape, 6, 6)),
-        predicted_x=np.zeros((*shape, 6)), predicted_pc=np.zeros((*shape, 6, 6)),
-        dts=np.zeros(shape[:2]))
+    if ticks_n == 1 and not store and state.one_tick is not None:
+        outputs = state.one_tick
+    else:
+        outputs = _outputs(ticks_n, config.association.max_people, skeleton.n_joints, store)
+        if ticks_n == 1 and not store:
+            state.one_tick = outputs
     if state.clouds is not None:
         threads = config.particles.threads or numba.config.NUMBA_NUM_THREADS
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     observed = Observed(prepared.tick_times, prepared.positions, prepared.states,
                         prepared.body_ids, prepared.scores, prepared.sigmas,
                         prepared.camera_positions)
-    ticks.fuse_ticks(observed, topology, params, state.tracks, state.people, state.labels,
-                     state.bones, state.lag, outputs, state.clouds, state.work)
-    for estimate in (outputs.positions, outputs.lagged):
-        drop_impossible(estimate, config.observation.body_radius, skeleton)
+    args = (observed, topology, params, state.tracks, state.people, state.labels,
+            state.bones, state.lag, outputs, state.clouds, state.work)
+    if state.entry is not None and all(a.flags.c_contiguous for a in observed):
+        state.entry(*args)
+    else:
+        ticks.fuse_ticks(*args)
+        state.entry = ticks.fuse_ticks.overloads.get(tuple(numba.typeof(a) for a in args))
+        state.entry = getattr(state.entry, "entry_point", None)
     return outputs
+
+
+def _outputs(ticks_n: int, people: int, joints: int, store: bool) -> Outputs:
+    """Output arrays of a call over ``ticks_n`` ticks (the loop writes every cell of the
+    first four; the smoother's are empty unless ``store``)."""
+    shape = (ticks_n, people, joints) if store else (0, people, joints)
+    return Outputs(
+        positions=np.empty((ticks_n, people, joints, 3)),
+        person_ids=np.empty((ticks_n, people), np.int64),
+        lagged=np.empty((ticks_n, people, joints, 3)),
+        lagged_ids=np.empty((ticks_n, people), np.int64), store=store,
+        filtered_x=np.zeros((*shape, 6)), filtered_pc=np.zeros((*shape, 6, 6)),
+        predicted_x=np.zeros((*shape, 6)), predicted_pc=np.zeros((*shape, 6, 6)),
+        dts=np.zeros(shape[:2]))
 
 
 def particle_shape(config: FusionConfig) -> tuple[int, int]:
@@ -255,6 +328,22 @@ def allocate_clouds(config: FusionConfig, people: int, joints: int) -> Clouds:
     dims, count = particle_shape(config)
     rng = np.random.default_rng(config.particles.seed)
     threads = numba.config.NUMBA_NUM_THREADS
+    return Clouds(
+        parts=np.zeros((people, joints, dims, count), np.float32),
+        logw=np.zeros((people, joints, count), np.float32),
+        states=particles.seed_states(rng, (people, joints)),
+        shift=np.zeros((people, joints, 6)), uniform=np.ones((people, joints), np.bool_),
+        tally=np.zeros((people, joints, 2), np.int64),
+        **_cloud_params(config),
+        noises=np.zeros((threads, dims, count), np.float32),
+        counts=np.zeros((threads, count), np.int32),
+        dead=np.zeros((threads, count), np.int32),
+        weights=np.zeros((threads, count), np.float32),
+        hist=np.zeros((threads, particles.HIST_CELLS), np.float32))
+
+
+def _cloud_params(config: FusionConfig) -> dict[str, np.ndarray]:
+    """The particle filter's parameters, as :class:`Clouds` carries them."""
     part = config.particles
     params_f = np.zeros(particles.N_PFLOAT)
     params_f[particles.P_ESS] = part.ess_threshold
@@ -265,15 +354,5 @@ def allocate_clouds(config: FusionConfig, people: int, joints: int) -> Clouds:
     params_i = np.zeros(particles.N_PINT, np.int64)
     params_i[particles.P_RESAMPLER] = particles.RESAMPLERS.index(part.resampler)
     params_i[particles.P_ESTIMATOR] = particles.ESTIMATORS.index(part.estimator)
-    return Clouds(
-        parts=np.zeros((people, joints, dims, count), np.float32),
-        logw=np.zeros((people, joints, count), np.float32),
-        states=particles.seed_states(rng, (people, joints)),
-        shift=np.zeros((people, joints, 6)), uniform=np.ones((people, joints), np.bool_),
-        tally=np.zeros((people, joints, 2), np.int64),
-        params_f=params_f, params_i=params_i,
-        noises=np.zeros((threads, dims, count), np.float32),
-        counts=np.zeros((threads, count), np.int32),
-        dead=np.zeros((threads, count), np.int32),
-        weights=np.zeros((threads, count), np.float32),
-        hist=np.zeros((threads, particles.HIST_CELLS), np.float32))
+    return {"params_f": params_f, "params_i": params_i}
+

@@ -17,7 +17,7 @@ from .types import RULE_COVARIANCE, RULE_SEQUENTIAL, RULE_WEIGHTED
 __all__ = ["combine"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _information_weighted(keep, z_cam, z_raw, r_cam, z, raw_z, r, info, info_z, inv3):
     info[:, :] = 0.0
     info_z[:] = 0.0
@@ -39,7 +39,7 @@ def _information_weighted(keep, z_cam, z_raw, r_cam, z, raw_z, r, info, info_z, 
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _weighted_mean(rule, best_cam, params, keep, z_cam, z_raw, r_cam, z, raw_z, r):
     total = 0.0
     z[:] = 0.0
@@ -66,7 +66,7 @@ def _weighted_mean(rule, best_cam, params, keep, z_cam, z_raw, r_cam, z, raw_z, 
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def combine(best_cam, params, keep, z_cam, z_raw, r_cam, z, raw_z, r, info, info_z, inv3):
     """The kept reports (``keep`` ``(C,)``; ``z_cam``, ``z_raw`` ``(C, 3)`` m, ``r_cam``
     ``(C, 3, 3)``) as one measurement ``z`` ``(3,)`` metres with covariance ``r``

@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from .bones import constrain_bones
+from .glitches import far_joints
 from .kalman import smooth_previous
 from .types import FILTER_NONE
 
@@ -19,7 +20,21 @@ __all__ = ["emit", "emit_absent"]
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def emit_absent(k, p, lag, outputs):
+def _drop_impossible(pose, core, radius, seen, far):
+    """Joints of ``pose`` ``(1, J, 3)`` further than ``radius`` from the middle of the body
+    become NaN: no person has such a joint (a filter lost under extreme settings)."""
+    for j in range(pose.shape[1]):
+        seen[0, j] = not np.isnan(pose[0, j, 0])
+        far[0, j] = False
+    far_joints(pose, seen, core, radius, far)
+    for j in range(pose.shape[1]):
+        if far[0, j]:
+            for a in range(3):
+                pose[0, j, a] = np.nan
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def emit_absent(k, p, lag, outputs, topology, params, cloud):
     """Slot ``p`` holds nobody at tick ``k``: no estimate, and the lagged output is the
     previous tick's estimate as it was (nothing follows it to smooth with)."""
     lag_person_ids = lag.person_ids
@@ -36,6 +51,8 @@ def emit_absent(k, p, lag, outputs):
             positions[k, p, j, a] = np.nan
             lagged[k, p, j, a] = x[p, j, a] if ok[p, j] else np.nan
         ok[p, j] = False
+    _drop_impossible(lagged[k, p:p + 1], topology.core, params.body_radius, cloud.seen,
+                     cloud.far)
     lag_person_ids[p] = -1
 
 
@@ -55,7 +72,7 @@ def _forget_stale(t, p, tracks, params):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, linear):
+def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, linear, cloud):
     """Write person ``p``'s estimate at tick ``k`` (``t`` seconds) and the previous tick's
     smoothed one to ``outputs``, and remember this tick for the next one's smoothing."""
     init = tracks.init
@@ -97,6 +114,10 @@ def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, l
     if params.constrain:
         constrain_bones(lagged[k, p], lag_pc[p], ok[p], learned[p],
                         topology_bones, params.tolerance, params.stiffness, params.sweeps)
+    _drop_impossible(positions[k, p:p + 1], topology.core, params.body_radius, cloud.seen,
+                     cloud.far)
+    _drop_impossible(lagged[k, p:p + 1], topology.core, params.body_radius, cloud.seen,
+                     cloud.far)
     lag_person_ids[p] = people_person_ids[p]
     for j in range(init.shape[1]):
         ok[p, j] = init[p, j]

@@ -18,7 +18,7 @@ from .kalman import mahalanobis2
 __all__ = ["gate_reports"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _soft_gate(x, pc, estimated, params, gating, used, z_cam, r_cam, d2, work3, inv3):
     """The soft gate for this joint, filling ``d2`` with each used report's distance."""
     soft = params.soft_gate
@@ -33,7 +33,7 @@ def _soft_gate(x, pc, estimated, params, gating, used, z_cam, r_cam, d2, work3, 
     return soft
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inferred_fallback(x, pc, states, body_of, hard, used, keep, source, z_cam, r_cam, work3,
                        inv3):
     """Every tracked report failed: keep the inferred reports that pass the gate (a tracked
@@ -49,7 +49,7 @@ def _inferred_fallback(x, pc, states, body_of, hard, used, keep, source, z_cam, 
     return n_keep
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def gate_reports(x, pc, estimated, reject, j, states, body_of, hard, params, any_tracked,
                  gating, used, keep, source, z_cam, r_cam, d2, work3, inv3):
     """Fill ``keep`` ``(C,)`` with the reports that count after gating (their covariances

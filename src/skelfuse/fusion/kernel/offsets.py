@@ -16,7 +16,7 @@ from numba import njit
 __all__ = ["follow_offsets"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def follow_offsets(offset_j, teach, zraw, consensus, restart, alpha, limit):
     """Move each camera's offset ``offset_j`` ``(C, 3)`` for one joint the share ``alpha``
     of the way towards its raw report ``zraw`` minus the raw ``consensus`` (the cameras whose

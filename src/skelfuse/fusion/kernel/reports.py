@@ -18,7 +18,7 @@ from .types import RULE_BEST, RULE_COVARIANCE, RULE_EXTENDED_BEST, SIDE_LEFT, SI
 __all__ = ["camera_reports", "choose_reports", "keep_best_scored"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def keep_best_scored(used, scores_k, body_of_p):
     """Keep only the used camera whose body scores highest (tracks the most joints)."""
     chosen, chosen_score = -1, -1.0
@@ -30,7 +30,7 @@ def keep_best_scored(used, scores_k, body_of_p):
         used[c] = c == chosen
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _report_covariance(r, sigma, u0, u1, u2, ray_factor):
     """``r`` ``(3, 3)``: variance ``sigma²`` across the unit viewing ray ``(u0, u1, u2)``
     and ``(ray_factor · sigma)²`` along it."""
@@ -44,7 +44,7 @@ def _report_covariance(r, sigma, u0, u1, u2, ray_factor):
     r[1, 2] = r[2, 1] = extra * u1 * u2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def camera_reports(j, pair, mirrored, root, states, positions, sigmas, cameras, body_of, flags,
                    offset, x, params, facing, used, source, tracked, z_raw, z_cam, r_cam):
     """Every camera's report of one person's joint ``j`` at one tick (``pair`` its
@@ -97,7 +97,7 @@ def camera_reports(j, pair, mirrored, root, states, positions, sigmas, cameras, 
     return any_tracked
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def choose_reports(side, states, scores, body_of, params, any_tracked, best, used, source):
     """Narrow ``used`` ``(C,)`` to the reports the rule counts; returns how many.
     ``states`` ``(C, B, J)`` and ``scores`` ``(C, B)`` are the tick's, ``body_of`` ``(C,)``

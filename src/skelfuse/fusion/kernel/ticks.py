@@ -162,7 +162,8 @@ def _fuse_person(k, t, p, obs, tracks, people, labels, bones, lag, topology, par
     constrain_person(p, tracks, people, bones, topology, params, clouds, tick, cloud)
     if params.auto_labels:
         check_mirrored(p, tracks, people, labels, topology, params, clouds, tick.dt[p])
-    emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, work.linear)
+    emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, work.linear,
+         cloud)
 
 
 @njit(cache=True)
@@ -183,7 +184,7 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
         tick.tracked_now[:, :] = False
         for p in range(people.alive.shape[0]):
             if not people.alive[p]:
-                emit_absent(k, p, lag, outputs)
+                emit_absent(k, p, lag, outputs, topology, params, work.cloud)
                 continue
             outputs.person_ids[k, p] = people.person_ids[p]
             _fuse_person(k, t, p, obs, tracks, people, labels, bones, lag, topology, params,

@@ -20,7 +20,7 @@ from .types import FILTER_NONE, FILTER_PARTICLE, RULE_SEQUENTIAL
 __all__ = ["measure_joint", "start_joint", "teach_offsets"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def start_joint(x, pc, z, r, params):
     """A joint's state ``x`` ``(6,)`` and covariance ``pc`` ``(6, 6)`` start at the
     measurement ``z`` ``(3,)`` m, covariance ``r`` ``(3, 3)``, at rest."""
@@ -35,7 +35,7 @@ def start_joint(x, pc, z, r, params):
             pc[3 + a, 3 + a] = params.velocity_variance
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _ramp(x, pc, x_old, ramp, j, restart, particle, share, old):
     """Re-acquisition: take only a share of the move this tick."""
     part = 1.0 / ramp[j]
@@ -58,7 +58,7 @@ def _ramp(x, pc, x_old, ramp, j, restart, particle, share, old):
     ramp[j] -= 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _update(x, pc, z, r, params, first, keep, z_cam, r_cam, work3, inv3, gain, j, mode,
             cloud_z, cloud_info):
     """The joint's state ``x`` ``(6,)``, ``pc`` ``(6, 6)`` after the measurement ``z``, ``r``:
@@ -79,7 +79,7 @@ def _update(x, pc, z, r, params, first, keep, z_cam, r_cam, work3, inv3, gain, j
         update(x, pc, z, r, work3, inv3, gain)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def measure_joint(t, j, x, pc, init, ramp, last_obs, untracked, tracked_now, measured, params,
                   restart, any_tracked, tracked_kept, gap, z, r, x_old, keep, z_cam, r_cam,
                   work3, inv3, gain, mode, cloud_z, cloud_info, share, old):
@@ -110,7 +110,7 @@ def measure_joint(t, j, x, pc, init, ramp, last_obs, untracked, tracked_now, mea
         tracked_now[j] = True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def teach_offsets(offset_j, restart, alpha, keep, used, tracked, teach, z_raw, raw_z, limit):
     """Each camera's offset of the joint (``offset_j`` ``(C, 3)``) follows its report; only
     tracked reports that passed teach (an inferred guess errs anyhow)."""
