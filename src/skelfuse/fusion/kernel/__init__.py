@@ -1,1 +1,13 @@
-"""The compiled sequential core of fusion (numba): one module per stage of a tick."""
+"""The compiled sequential core of fusion (numba): one module per stage of a tick.
+
+Importing this package first makes numba's on-disk cache of every compiled module of
+``skelfuse.fusion`` match the current sources (:func:`~skelfuse.fusion.kernel.cache.
+refresh`): numba would otherwise go on running a caller's cached code after an edit to a
+helper in another file. Every compiled module imports this package before its first call
+(``particles`` and ``observe`` import kernel modules; ``draws`` is imported by
+``particles``).
+"""
+
+from . import cache as _cache
+
+_cache.refresh()

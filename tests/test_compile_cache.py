@@ -1,0 +1,152 @@
+"""numba's on-disk cache follows every edit: a cached caller runs the new code of a helper
+edited in another file, wherever numba keeps its cache, also when two processes start at
+once; and the fusion package's stamp matches its sources."""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from skelfuse.fusion.kernel import cache
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "skelfuse"
+
+HELPER = "from numba import njit\n\n\n@njit(cache=True)\ndef helper(x):\n    return x + {}\n"
+CALLER = ("from numba import njit\n\nfrom .helper import helper\n\n\n@njit(cache=True)\n"
+          "def caller(x):\n    return helper(x) * 10\n")
+GUARD = ("from pathlib import Path\n\nfrom skelfuse.fusion.kernel.cache import compiled_sources, "
+         "refresh\n\nrefresh(compiled_sources(Path(__file__).parent))\n")
+
+
+def _package(root: Path, name: str, guarded: bool) -> Path:
+    """A throw-away package ``name`` under ``root``: ``caller.caller(1)`` is 10 times
+    ``helper.helper(1)``, both cached by numba; ``guarded`` runs :func:`cache.refresh` on
+    import."""
+    folder = root / name
+    folder.mkdir(parents=True)
+    (folder / "__init__.py").write_text(GUARD if guarded else "")
+    (folder / "helper.py").write_text(HELPER.format(1))
+    (folder / "caller.py").write_text(CALLER)
+    return folder
+
+
+def _edit_helper(folder: Path, step: int) -> None:
+    (folder / "helper.py").write_text(HELPER.format(step))
+
+
+def _env(tmp_path: Path, where: str) -> dict:
+    env = {key: value for key, value in os.environ.items() if not key.startswith("NUMBA_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path / "pkgs"), env.get("PYTHONPATH", "")])
+    env["XDG_CACHE_HOME"] = str(tmp_path / "user-cache")  # numba's user-wide folder
+    if where == "NUMBA_CACHE_DIR":
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
+    return env
+
+
+def _callers(env: dict, *packages: str) -> list[int]:
+    """``caller(1)`` of each package, in a fresh process (numba reads its cache at the first
+    call of a process)."""
+    code = ("import importlib, sys\nfor name in sys.argv[1:]:\n"
+            "    print(importlib.import_module(name + '.caller').caller(1))\n")
+    done = subprocess.run([sys.executable, "-c", code, *packages], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return [int(line) for line in done.stdout.split()]
+
+
+def _cache_files(root: Path) -> list[str]:
+    return sorted(p.name for p in root.rglob("*.nbi"))
+
+
+@pytest.mark.parametrize("where", ["beside the sources", "NUMBA_CACHE_DIR", "user-wide"])
+def test_an_edit_to_a_helper_reaches_its_cached_caller_in_another_file(tmp_path, where):
+    plain = _package(tmp_path / "pkgs", "plainpkg", guarded=False)
+    guarded = _package(tmp_path / "pkgs", "guardedpkg", guarded=True)
+    if where == "user-wide":  # a package folder numba cannot write (even as root)
+        for folder in (plain, guarded):
+            (folder / "__pycache__").write_text("not a folder")
+    env = _env(tmp_path, where)
+    assert _callers(env, "plainpkg", "guardedpkg") == [20, 20]
+    cached_in = {"beside the sources": guarded / "__pycache__",
+                 "NUMBA_CACHE_DIR": tmp_path / "numba-cache",
+                 "user-wide": tmp_path / "user-cache" / "numba"}[where]
+    assert any(name.startswith("caller.caller-") for name in _cache_files(cached_in))
+    for folder in (plain, guarded):
+        _edit_helper(folder, 2)
+    # numba alone runs the old helper inside the cached caller; with the stamp, the new one
+    assert _callers(env, "plainpkg", "guardedpkg") == [20, 30]
+    _edit_helper(guarded, 3)
+    assert _callers(env, "guardedpkg") == [40]
+    stamps = [p for p in cached_in.rglob(cache.STAMP_NAME) if "guardedpkg" in str(p)]
+    assert [p.read_text().strip() for p in stamps] == [
+        cache.source_digest(cache.compiled_sources(guarded))]
+
+
+def test_two_processes_starting_at_once_after_an_edit_both_run_the_new_code(tmp_path):
+    folder = _package(tmp_path / "pkgs", "racepkg", guarded=True)
+    env = _env(tmp_path, "beside the sources")
+    assert _callers(env, "racepkg") == [20]
+    _edit_helper(folder, 5)
+    code = "from racepkg.caller import caller; print(caller(1))"
+    children = [subprocess.Popen([sys.executable, "-c", code], env=env, text=True,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                for _ in range(2)]
+    outputs = [child.communicate(timeout=300) for child in children]
+    assert [child.returncode for child in children] == [0, 0], outputs
+    assert [int(out) for out, _ in outputs] == [60, 60]
+    assert _callers(env, "racepkg") == [60]
+    stamp = (folder / "__pycache__" / cache.STAMP_NAME).read_text().strip()
+    assert stamp == cache.source_digest(cache.compiled_sources(folder))
+
+
+def test_a_cache_folder_whose_stamp_cannot_be_written_is_a_warning_not_a_failure(tmp_path,
+                                                                                 caplog):
+    folder = _package(tmp_path, "stuckpkg", guarded=False)
+    pycache = folder / "__pycache__"
+    pycache.mkdir()
+    (pycache / cache.STAMP_NAME).mkdir()  # a folder where the stamp file goes
+    with caplog.at_level(logging.WARNING, logger=cache.__name__):
+        check = cache.refresh(cache.compiled_sources(folder))
+    assert check.folders == (str(pycache.resolve()),) and check.cleared == ()
+    assert "cannot refresh" in caplog.text and str(pycache.resolve()) in caplog.text
+
+
+def test_only_cache_files_of_the_given_modules_are_removed(tmp_path):
+    names = ["ticks.fuse_ticks-91.py311.nbi", "ticks.fuse_ticks-91.py311.1.nbc",
+             "prefix-ticks.f-3.py311.nbi", "ticks.fuse_ticks-91.py311.nbi.tmp.0123abcd",
+             "kalman.update-66.py311.nbi", "ticks.cpython-311.pyc", "tickson.f-1.py311.nbi"]
+    for name in names:
+        (tmp_path / name).write_text("")
+    assert [p.name for p in cache.cache_files(tmp_path, ["ticks"])] == [
+        "prefix-ticks.f-3.py311.nbi", "ticks.fuse_ticks-91.py311.1.nbc",
+        "ticks.fuse_ticks-91.py311.nbi"]
+
+
+def test_the_fusion_stamp_matches_its_sources_where_numba_keeps_the_kernels():
+    from skelfuse.fusion import particles
+    from skelfuse.fusion.kernel import ticks
+
+    check = cache.last_check()
+    digest = cache.source_digest(cache.compiled_sources())
+    assert check.digest == digest
+    numba_folders = {str(Path(f._cache.cache_path).resolve())
+                     for f in (ticks.fuse_ticks, particles.advance_person)}
+    assert numba_folders == set(check.folders)
+    for folder in check.folders:
+        assert (Path(folder) / cache.STAMP_NAME).read_text().strip() == digest
+
+
+def test_every_module_numba_caches_is_in_the_digest():
+    """Found with a plain search of the whole package, so a compiled module elsewhere, or a
+    decorator the digest's pattern misses, fails here."""
+    cached = {p.resolve() for p in SRC.rglob("*.py")
+              if re.search(r"^\s*@.*jit\(.*cache\s*=\s*True", p.read_text(), re.MULTILINE)}
+    assert cached == {p.resolve() for p in cache.compiled_sources()}
+    assert {p.name for p in cached} >= {"ticks.py", "kalman.py", "particles.py", "draws.py",
+                                        "glitches.py"}
