@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from contextlib import AbstractContextManager
 
 __all__ = ["DEMO_CLIP", "DEMO_RIG", "run", "run_demo"]
 
@@ -23,8 +24,12 @@ THESIS_RULES = ("sequential", "average", "weighted-average", "best-camera",
                 "extended-best-camera")
 
 
-def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
-    """Run the demo into folder ``output``, yielding the lines it reports."""
+def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
+             compile_note: AbstractContextManager | None = None) -> Iterator[str]:
+    """Run the demo into folder ``output``, yielding the lines it reports.
+
+    The Kalman and particle kernels are compiled (or loaded from numba's cache) once, before
+    the first fusion, inside ``compile_note`` when they compile."""
     from ..evaluation.baselines import WEIGHTED_AVERAGE, baselines
     from ..evaluation.figures import write_report
     from ..evaluation.metrics import evaluate
@@ -32,6 +37,7 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     from ..fusion.config import FusionConfig
     from ..fusion.fuser import fuse_recording
     from ..fusion.smoothers import smooth_pose_sequence
+    from ..fusion.warmup import warm_up
     from ..io.atomic import output_folder
     from ..io.calibration import write_calibration
     from ..io.fused_csv import write_fused_csv
@@ -49,6 +55,8 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     write_calibration(recording.calibration, os.path.join(output, "calibration.json"))
 
     default = FusionConfig()
+    particle = default.with_changes(filter={"kind": "particle"})
+    warm_up(default, particle, note=compile_note)
     fused = fuse_recording(recording, config=default)
     estimates = {f"skelfuse ({default.rule.rule}, Kalman CV)": fused}
     candidates = baselines(recording)
@@ -60,7 +68,6 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
     for rule in THESIS_RULES:
         config = default.with_changes(rule={"rule": rule})
         estimates[f"thesis: {rule}, Kalman CV"] = fuse_recording(recording, config=config)
-    particle = default.with_changes(filter={"kind": "particle"})
     estimates[f"particle filter ({particle.particles.count:,} per joint, CV)"] = fuse_recording(
         recording, config=particle)
     rows = {name: evaluate(sequence, truth) for name, sequence in estimates.items()}
@@ -83,7 +90,9 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0) -> Iterator[str]:
 
 def run(args) -> int:
     """``skelfuse demo``."""
-    for line in run_demo(args.output):
+    from .compiling import CompileNote
+
+    for line in run_demo(args.output, compile_note=CompileNote("demo")):
         print(line, flush=True)
     return 0
 

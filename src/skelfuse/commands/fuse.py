@@ -12,6 +12,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from os import PathLike, fspath
 
@@ -44,7 +45,10 @@ class FuseResult:
         the distinct people written.
     seconds:
         Wall time of each stage: ``read`` (opening and checking the inputs), ``calibrate``,
+        ``compile`` (compiling the fusion kernels, or loading them from numba's cache),
         ``fuse`` (fusing and writing, reading frames as needed) and ``total``.
+    compiled:
+        The kernels were compiled (not loaded from the cache).
     """
 
     calibration: Calibration
@@ -54,15 +58,24 @@ class FuseResult:
     frames_written: int
     people: int
     seconds: dict[str, float] = field(default_factory=dict)
+    compiled: bool = False
 
     def timing(self) -> str:
-        """``"12.3 s in all (reading 2.0, calibrating 4.1, fusing and writing 6.2 s)"``."""
+        """``"70.3 s in all (reading 2.0, calibrating 4.1, compiling 58.0, fusing and
+        writing 6.2 s; 1,290 frames/s)"``: frames per second of the whole run but the
+        kernels' compiling (or loading), a fixed cost of the first run, not of the frames."""
         s = self.seconds
         parts = [f"reading {s['read']:.1f}"]
         if self.calibrated_here:
             parts.append(f"calibrating {s['calibrate']:.1f}")
+        warm = s.get("compile", 0.0)
+        if self.compiled:
+            parts.append(f"compiling {warm:.1f}")
+        elif warm >= 0.05:
+            parts.append(f"loading the kernels {warm:.1f}")
         parts.append(f"fusing and writing {s['fuse']:.1f} s")
-        rate = self.ticks / s["total"] if s["total"] > 0 else float("inf")
+        work = s["total"] - warm
+        rate = self.ticks / work if work > 0 else float("inf")
         return f"{s['total']:.1f} s in all ({', '.join(parts)}; {rate:,.0f} frames/s)"
 
 
@@ -74,6 +87,7 @@ def fuse_files(
     config: FusionConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
     notify: Callable[[str | None], None] | None = None,
+    compile_note: AbstractContextManager | None = None,
     calibration_seconds: float = 120.0,
     max_range: float = MAX_RANGE_M,
     out_of_range: str = "error",
@@ -84,10 +98,11 @@ def fuse_files(
     simulated recording carries its own), else it is computed from the skeletons
     (:func:`~skelfuse.calibrate.session.calibrate_source`, on at most
     ``calibration_seconds`` of a longer recording), which ``calibrated_here`` reports.
-    ``notify(text)`` is told of each long stage as it starts (calibrating, compiling the
-    particle filter), ``notify(None)`` as it ends. The output is the fused-skeleton CSV
-    (INTERFACES.md): world frame, metres. A run that would write no estimate at all raises
-    :class:`InputError` and writes nothing.
+    ``notify(text)`` is told of each long stage as it starts (calibrating),
+    ``notify(None)`` as it ends; ``compile_note`` (a context manager) is entered while the
+    fusion kernels compile, before any frame is fused (not when they only load from numba's
+    cache). The output is the fused-skeleton CSV (INTERFACES.md): world frame, metres. A
+    run that would write no estimate at all raises :class:`InputError` and writes nothing.
     """
     from ..calibrate.session import calibrate_source
     from ..fusion.fuser import Fuser
@@ -124,11 +139,8 @@ def fuse_files(
                                  "reference": name})
     calibrated = time.perf_counter()
     fuser = Fuser(source.camera_names, [s.skeleton for s in source.streams()], cal, config)
-    if fuser.config.filter.kind == "particle":
-        notify("compiling the particle filter's kernels (once: they are cached for later "
-               "runs)")
-        warm_up(fuser.config)
-        notify(None)
+    warm = warm_up(fuser.config, note=compile_note)  # compile time stays out of the fusing time
+    warmed = time.perf_counter()
     with FusedCsvWriter(output, fuser.skeleton.joint_names) as writer:
         for chunk in fuser.chunks(source, progress=progress):
             writer.write(chunk)
@@ -142,7 +154,8 @@ def fuse_files(
     return FuseResult(cal, calibrated_here, source.camera_names, writer.ticks,
                       writer.frames_written, writer.people,
                       {"read": read - started, "calibrate": calibrated - read,
-                       "fuse": done - calibrated, "total": done - started})
+                       "compile": warmed - calibrated, "fuse": done - warmed,
+                       "total": done - started}, warm.compiled)
 
 
 # ----- the command -------------------------------------------------------------------
@@ -204,6 +217,8 @@ def fusion_config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from .compiling import CompileNote
+
     check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
                   "fuse writes the fused-skeleton CSV")
     config = fusion_config(args)
@@ -212,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
         result = fuse_files(args.inputs, args.output, calibration=args.calibration,
                             config=config, progress=progress("fusing"),
                             calibration_seconds=args.sample, notify=note,
+                            compile_note=CompileNote("fuse"),
                             **read_options(args))
     finally:
         note(None)

@@ -1,30 +1,94 @@
 """Compiling the fusion kernels before the work that needs them, so compile time is said
-once and stays out of every speed figure."""
+once and stays out of every speed figure.
+
+:func:`needs_compiling` tells from numba's on-disk cache, before anything runs, whether the
+kernels a configuration runs will be compiled (about a minute) or only loaded (under a
+second); :func:`warm_up` then compiles or loads them by fusing one made-up tick, inside a
+caller's note (a CLI's "compiling ..." line) only when they compile.
+
+The names of the kernel's entry points (the compiled functions Python calls; the others are
+compiled into them) appear in this module only, in :func:`entry_points`.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import os
+import time
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..model.calibration import Calibration
+from ..model.calibration import Calibration, CameraCalibration
 from ..model.frames import CameraFrame
 from ..model.skeletons import get_skeleton
 from .config import FusionConfig
 from .fuser import Fuser
+from .kernel import glitches
 from .kernel import ticks as kernel
 
-__all__ = ["warm_up"]
+__all__ = ["WarmUp", "entry_points", "needs_compiling", "warm_up"]
 
 
-def warm_up(config: FusionConfig) -> tuple[float, bool]:
-    """Compile the kernels ``config`` runs, or load them from numba's on-disk cache, by
-    fusing one tick of a made-up body; returns (seconds taken, whether anything had to be
-    compiled). Later calls in the process cost nothing."""
-    import time
+@dataclass(frozen=True)
+class WarmUp:
+    """What :func:`warm_up` did.
 
-    from ..model.calibration import CameraCalibration
+    Attributes
+    ----------
+    seconds:
+        Wall time of compiling or loading the kernels (0 when this process had them).
+    compiled:
+        Something was compiled (else everything came from numba's cache or was in memory).
+    """
 
-    misses = sum(kernel.fuse_ticks.stats.cache_misses.values())
-    begin = time.perf_counter()
+    seconds: float
+    compiled: bool
+
+
+def entry_points(config: FusionConfig) -> tuple:
+    """The compiled functions that fusing with ``config`` calls from Python (numba
+    dispatchers): those whose cache decides whether a run compiles."""
+    return (kernel.fuse_ticks, glitches.far_joints)
+
+
+def _cached(dispatcher) -> bool:
+    """``dispatcher`` has code in this process, or an entry in numba's on-disk cache made
+    by this numba for this machine from the function's current code.
+
+    Reads numba's cache index the way numba does when it loads (``numba/core/caching.py``:
+    ``IndexDataCacheFile._load_index`` drops an index of another numba version or source
+    stamp; a key is ``(signature, codegen.magic_tuple(), (sha256 of the bytecode, ...))``).
+    Anything unexpected counts as not cached: then a run says it compiles and may not."""
+    if dispatcher.overloads:
+        return True
+    try:
+        cache_file = dispatcher._cache._cache_file
+        overloads = cache_file._load_index()
+        magic = dispatcher.targetctx.codegen().magic_tuple()
+        code = hashlib.sha256(dispatcher.py_func.__code__.co_code).hexdigest()
+        return any(key[1] == magic and key[2][0] == code
+                   and os.path.exists(cache_file._data_path(name))
+                   for key, name in overloads.items())
+    except (AttributeError, IndexError, TypeError, ValueError, OSError):
+        return False
+
+
+def needs_compiling(*configs: FusionConfig) -> bool:
+    """Whether fusing with any of ``configs`` will compile kernels (not only load them from
+    numba's cache): decided from the cache's files, before anything runs."""
+    return not all(_cached(entry) for config in configs for entry in entry_points(config))
+
+
+def _misses(configs) -> int:
+    entries = {id(e): e for config in configs for e in entry_points(config)}.values()
+    return sum(sum(entry.stats.cache_misses.values()) for entry in entries)
+
+
+def _fuse_one_tick(config: FusionConfig) -> None:
+    """Fuse one tick of a made-up body seen by one camera with ``config``'s kernels (its
+    particle count capped: compiling does not depend on it, the allocation does)."""
     small = config.with_changes(particles={"count": min(config.particles.count, 64)})
     skeleton = get_skeleton("kinect2")
     fuser = Fuser(["warm-up"], [skeleton], Calibration({"warm-up": CameraCalibration(np.eye(4))}),
@@ -34,5 +98,19 @@ def warm_up(config: FusionConfig) -> tuple[float, bool]:
     body[0, :, 2] = 2.5
     frame = CameraFrame(body, np.full((1, skeleton.n_joints), 2, np.uint8), np.zeros(1, np.int64))
     fuser.step(0.0, {"warm-up": frame})
-    compiled = sum(kernel.fuse_ticks.stats.cache_misses.values()) > misses
-    return time.perf_counter() - begin, compiled
+
+
+def warm_up(*configs: FusionConfig, note: AbstractContextManager | None = None) -> WarmUp:
+    """Compile the kernels each of ``configs`` runs, or load them from numba's on-disk
+    cache, by fusing one tick of a made-up body; later calls in the process cost nothing.
+
+    ``note`` (a context manager, such as a CLI's "compiling ..." line) is entered around
+    the work when :func:`needs_compiling` says it will compile, and not at all when the
+    kernels are only loaded."""
+    configs = configs or (FusionConfig(),)
+    misses = _misses(configs)
+    begin = time.perf_counter()
+    with note if note is not None and needs_compiling(*configs) else nullcontext():
+        for config in configs:
+            _fuse_one_tick(config)
+    return WarmUp(time.perf_counter() - begin, _misses(configs) > misses)
