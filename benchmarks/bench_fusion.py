@@ -18,6 +18,7 @@ import numpy as np
 
 from skelfuse.fusion.fuser import Fuser
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
+from skelfuse.fusion.warmup import warm_up
 from skelfuse.model.recording import CameraStream, Recording
 from skelfuse.sim.simulate import simulate
 
@@ -55,12 +56,12 @@ def _step_times(fuser: Fuser, recording: Recording) -> np.ndarray:
 def main() -> None:
     print(f"skelfuse fusion benchmark — {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}")
+    warm = warm_up()
+    print(f"  kernels {'compiled' if warm.compiled else 'loaded from the cache'} in "
+          f"{warm.seconds:.2f} s (before any timing)")
     four = simulate("cmu_131_01", "around-4", "kinect2", 0).recording
-    start = time.perf_counter()
     fuser = Fuser(four.camera_names, [s.skeleton for s in four.streams()], four.calibration)
-    fuser.run(four)
-    print(f"  first run, including loading or compiling the kernel: "
-          f"{time.perf_counter() - start:.2f} s")
+    fuser.run(four)  # the first run of a fuser allocates what later runs reuse
 
     times = _step_times(fuser, four)
     print(f"  online step, 4 cameras × 25 joints: median {np.median(times):.3f} ms, "

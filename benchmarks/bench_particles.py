@@ -62,9 +62,9 @@ def ms_per_frame(recording, config: FusionConfig, repeats: int) -> float:
 
 def speed(quick: bool) -> None:
     recording = simulate("cmu_131_01", "front-3", "kinect2", 0).recording
-    seconds, compiled = warm_up(particle(100))
-    print(f"particle kernels {'compiled' if compiled else 'loaded from the cache'} in "
-          f"{seconds:.1f} s")
+    warm = warm_up(FusionConfig(), particle(100))  # the Kalman row is timed too
+    print(f"Kalman and particle kernels {'compiled' if warm.compiled else 'loaded from the cache'}"
+          f" in {warm.seconds:.1f} s")
     kalman = ms_per_frame(recording, FusionConfig(), 5)
     print("\n### Speed: ms per frame, 25 joints × N particles × 3 cameras "
           f"({recording.truth.timestamps.size} frames)\n")

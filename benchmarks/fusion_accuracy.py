@@ -27,6 +27,7 @@ from skelfuse.evaluation.metrics import evaluate
 from skelfuse.fusion.config import RULES, FusionConfig
 from skelfuse.fusion.fuser import fuse_recording
 from skelfuse.fusion.smoothers import smooth_pose_sequence
+from skelfuse.fusion.warmup import warm_up
 from skelfuse.model.recording import PoseSequence
 from skelfuse.sim.simulate import simulate
 
@@ -130,6 +131,8 @@ def main() -> None:
     parser.add_argument("--rigs", default=",".join(RIGS), help="comma-separated rig names")
     parser.add_argument("--sensor", default="kinect2", help="kinect1, kinect2 or azure")
     args = parser.parse_args()
+    warm = warm_up()  # compiling stays out of the time this reports
+    print(f"(kernels {'compiled' if warm.compiled else 'loaded'} in {warm.seconds:.0f} s)")
     started = time.perf_counter()
     rows = {rig: [one(c, rig, s, True, args.sensor) for c in clips(args.split)
                   for s in range(args.seeds)]

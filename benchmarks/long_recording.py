@@ -62,6 +62,18 @@ def make_long(folder: Path, seconds: float) -> list[Path]:
     return outputs
 
 
+def warm_up_for(fuse_argv: list[str]) -> None:
+    """Compile the kernels ``skelfuse fuse fuse_argv`` runs into numba's cache first, so
+    the timed run only loads them (its report says "loading the kernels")."""
+    from skelfuse.commands.fuse import fusion_config
+    from skelfuse.commands.main import build_parser
+    from skelfuse.fusion.warmup import warm_up
+
+    warm = warm_up(fusion_config(build_parser().parse_args(["fuse", *fuse_argv])))
+    print(f"kernels {'compiled' if warm.compiled else 'loaded from the cache'} in "
+          f"{warm.seconds:.1f} s (before the timed run)")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--seconds", type=float, default=3600.0, help="recording length")
@@ -83,6 +95,7 @@ def main() -> int:
     output = folder / "fused.csv"
     command = [sys.executable, "-m", "skelfuse", "fuse", f"master={master}", f"sub={sub}",
                "-o", str(output), *args.fuse_args]
+    warm_up_for(command[4:])
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     start = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True)
