@@ -1,7 +1,11 @@
-"""Shared fixtures: where the real recordings are, and small synthetic streams."""
+"""Shared fixtures: where the real recordings are, small synthetic streams, and the fusion
+kernels compiled once for the whole session."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +29,70 @@ def shared(*parts: str) -> Path:
 @pytest.fixture
 def shared_data() -> Path:
     return shared()
+
+
+# ----- the fusion kernels, compiled once per session --------------------------------------
+
+#: Child processes compiling the kernels into numba's on-disk cache (see pytest_configure).
+_COMPILING: list[subprocess.Popen] = []
+#: The filter kinds whose kernels the session warms up.
+_KINDS = ("kalman", "particle")
+_CHILD = ("import sys; from skelfuse.fusion.config import FusionConfig; "
+          "from skelfuse.fusion.warmup import warm_up; "
+          "warm_up(*(FusionConfig().with_changes(filter={'kind': k}) for k in sys.argv[1:]))")
+
+
+def _configs():
+    from skelfuse.fusion.config import FusionConfig
+
+    return [FusionConfig().with_changes(filter={"kind": kind}) for kind in _KINDS]
+
+
+def pytest_configure(config) -> None:
+    """Start compiling the kernels numba's cache lacks before collection, in one child
+    process per distinct set of entry points (the Kalman and particle kernels side by side
+    on two cores once they are separate), so compiling overlaps collection; the session
+    fixture :func:`compiled_kernels` waits for them."""
+    if config.option.collectonly:
+        return
+    from skelfuse.fusion.warmup import entry_points, needs_compiling
+
+    groups: dict[frozenset, list[str]] = {}
+    for kind, fusion_config in zip(_KINDS, _configs(), strict=True):
+        if needs_compiling(fusion_config):
+            key = frozenset(id(entry) for entry in entry_points(fusion_config))
+            groups.setdefault(key, []).append(kind)
+    for kinds in groups.values():
+        _COMPILING.append(subprocess.Popen([sys.executable, "-c", _CHILD, *kinds],
+                                           stdout=subprocess.DEVNULL,
+                                           stderr=subprocess.DEVNULL))
+
+
+def pytest_unconfigure(config) -> None:
+    for child in _COMPILING:  # a session that ends early leaves no compiler behind
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels() -> None:
+    """The Kalman and particle kernels, compiled (or loaded from numba's cache) before the
+    first test, so no test pays for compiling, and no subprocess a test starts races an
+    unfinished cache. A child that failed leaves the compiling to this process; a kernel
+    that does not compile is a warning here and the failure of every test that fuses."""
+    from skelfuse.fusion.warmup import warm_up
+
+    for child in _COMPILING:
+        try:
+            child.wait(timeout=1800)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    try:
+        warm_up(*_configs())
+    except Exception as error:  # tests that do not fuse still run
+        warnings.warn(f"warming up the fusion kernels failed: {error!r}", stacklevel=1)
 
 
 def assert_input_error(read, path: Path, *patterns: str, frame: int | None = None,

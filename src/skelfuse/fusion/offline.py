@@ -204,7 +204,9 @@ def constrain_sequence(positions: np.ndarray, ids: np.ndarray, skeleton: Skeleto
 
     out = positions.copy()
     bones = skeleton.bones.astype(np.int64)
-    equal = np.broadcast_to(np.eye(6), (skeleton.n_joints, 6, 6))
+    # a C-ordered writable array like the tick loop's: a read-only broadcast view would make
+    # numba compile (and cache) a second specialization of constrain_bones
+    equal = np.tile(np.eye(6), (skeleton.n_joints, 1, 1))
     ok = np.isfinite(out).all(axis=-1)
     for person in np.unique(ids[ids >= 0]):
         k, s = np.nonzero(ids == person)
