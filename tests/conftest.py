@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -35,6 +36,7 @@ def shared_data() -> Path:
 
 #: Child processes compiling the kernels into numba's on-disk cache (see pytest_configure).
 _COMPILING: list[subprocess.Popen] = []
+_STARTED: list[float] = []
 #: The filter kinds whose kernels the session warms up.
 _KINDS = ("kalman", "particle")
 _CHILD = ("import sys; from skelfuse.fusion.config import FusionConfig; "
@@ -51,8 +53,8 @@ def _configs():
 def pytest_configure(config) -> None:
     """Start compiling the kernels numba's cache lacks before collection, in one child
     process per distinct set of entry points (the Kalman and particle kernels side by side
-    on two cores once they are separate), so compiling overlaps collection; the session
-    fixture :func:`compiled_kernels` waits for them."""
+    on two cores once they are separate), so compiling overlaps collection;
+    :func:`pytest_collection_finish` waits for them."""
     if config.option.collectonly:
         return
     from skelfuse.fusion.warmup import entry_points, needs_compiling
@@ -62,10 +64,32 @@ def pytest_configure(config) -> None:
         if needs_compiling(fusion_config):
             key = frozenset(id(entry) for entry in entry_points(fusion_config))
             groups.setdefault(key, []).append(kind)
+    _STARTED.append(time.monotonic())
     for kinds in groups.values():
         _COMPILING.append(subprocess.Popen([sys.executable, "-c", _CHILD, *kinds],
                                            stdout=subprocess.DEVNULL,
                                            stderr=subprocess.DEVNULL))
+
+
+def pytest_collection_finish(session) -> None:
+    """Wait for the compiling children before the first test, saying so, so that no test's
+    duration holds the compile time and no subprocess a test starts races an unfinished
+    cache. A child that failed or hung leaves the compiling to :func:`compiled_kernels`."""
+    if not _COMPILING:
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line("compiling the fusion kernels for the session (numba's cache "
+                            "lacks them) ...")
+    for child in _COMPILING:
+        try:
+            child.wait(timeout=1800)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    if reporter is not None:
+        reporter.write_line(f"compiled the fusion kernels in "
+                            f"{time.monotonic() - _STARTED[0]:.0f} s")
 
 
 def pytest_unconfigure(config) -> None:
@@ -77,18 +101,12 @@ def pytest_unconfigure(config) -> None:
 
 @pytest.fixture(scope="session", autouse=True)
 def compiled_kernels() -> None:
-    """The Kalman and particle kernels, compiled (or loaded from numba's cache) before the
-    first test, so no test pays for compiling, and no subprocess a test starts races an
-    unfinished cache. A child that failed leaves the compiling to this process; a kernel
-    that does not compile is a warning here and the failure of every test that fuses."""
+    """The Kalman and particle kernels in this process before the first test (loaded from
+    numba's cache the children filled; compiled here if a child failed), so the suite
+    compiles once. A kernel that does not compile is a warning here, and the failure of
+    every test that fuses, not of the tests that do not."""
     from skelfuse.fusion.warmup import warm_up
 
-    for child in _COMPILING:
-        try:
-            child.wait(timeout=1800)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
     try:
         warm_up(*_configs())
     except Exception as error:  # tests that do not fuse still run
