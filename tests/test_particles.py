@@ -12,9 +12,8 @@ from skelfuse.evaluation.metrics import mpjpe_mm
 from skelfuse.fusion import draws
 from skelfuse.fusion import particles as pf
 from skelfuse.fusion.config import FusionConfig
-from skelfuse.fusion.fuser import Fuser, fuse_recording
+from skelfuse.fusion.fuser import fuse_recording
 from skelfuse.fusion.kernel.kalman import predict
-from skelfuse.fusion.observe import CameraFrame, frames_from_recording
 from skelfuse.sim.simulate import simulate
 
 PARTICLE = {"filter": {"kind": "particle"}}
@@ -240,26 +239,15 @@ def test_sequential_costs_one_weighting_and_equals_the_covariance_rule(front3):
     assert np.array_equal(a.positions, b.positions, equal_nan=True)
 
 
-def test_online_steps_equal_the_offline_run_and_threads_do_not_change_the_result(front3):
+def test_threads_do_not_change_the_result(front3):
+    """Every joint's cloud draws from its own counter-based stream, so one thread and two
+    give the same estimates. (Online steps equal the offline run: test_online_offline.)"""
     config = _particle_config(count=300)
-    fuser = Fuser(front3.camera_names, [s.skeleton for s in front3.streams()],
-                  front3.calibration, config)
-    offline = fuser.run(front3)
-    fuser.reset()
-    raw = frames_from_recording(front3, front3.calibration)
-    online = []
-    for k, time in enumerate(raw.tick_times):
-        frameset = {name: CameraFrame(raw.positions[c][k], raw.states[c][k], raw.body_ids[c][k])
-                    for c, name in enumerate(raw.cameras)}
-        frame = fuser.step(time, frameset)
-        if frame.positions.shape[0]:
-            online.append(frame.positions[0])
-    last = fuser.flush()
-    online.append(last.positions[0])
-    assert np.array_equal(np.array(online), offline.positions[-len(online):, 0], equal_nan=True)
+    two = fuse_recording(front3, config=config)
     single = fuse_recording(front3, config=config.with_changes(particles={"count": 300,
                                                                           "threads": 1}))
-    assert np.array_equal(single.positions, offline.positions, equal_nan=True)
+    assert np.isfinite(two.positions).mean() > 0.5
+    assert np.array_equal(single.positions, two.positions, equal_nan=True)
 
 
 def test_the_command_line_runs_the_particle_filter_and_refuses_stray_flags(tmp_path, capsys):
