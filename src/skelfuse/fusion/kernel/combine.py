@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from .kalman import inverse3
+from .kalman import inverse3, inverse3_at
 from .types import RULE_COVARIANCE, RULE_SEQUENTIAL, RULE_WEIGHTED
 
 __all__ = ["combine"]
@@ -24,7 +24,7 @@ def _information_weighted(keep, z_cam, z_raw, r_cam, z, raw_z, r, info, info_z, 
     raw_z[:] = 0.0
     for c in range(keep.shape[0]):
         if keep[c]:
-            inverse3(r_cam[c], inv3)
+            inverse3_at(r_cam, c, inv3)
             for a in range(3):
                 for b in range(3):
                     info[a, b] += inv3[a, b]

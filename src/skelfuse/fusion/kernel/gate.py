@@ -26,7 +26,7 @@ def _soft_gate(x, pc, estimated, params, gating, used, z_cam, r_cam, d2, work3, 
         least = 1e300
         for c in range(used.shape[0]):
             if used[c]:
-                d2[c] = mahalanobis2(x, pc, z_cam[c], r_cam[c], work3, inv3)
+                d2[c] = mahalanobis2(x, pc, z_cam, r_cam, c, work3, inv3)
                 least = min(least, d2[c])
         if params.relative_gate:
             soft = max(soft, least)
@@ -42,7 +42,7 @@ def _inferred_fallback(x, pc, states, body_of, hard, used, keep, source, z_cam, 
     for c in range(used.shape[0]):
         b = body_of[c]
         if b >= 0 and states[c, b, source[c]] == 1 and not used[c]:
-            d2 = mahalanobis2(x, pc, z_cam[c], r_cam[c], work3, inv3)
+            d2 = mahalanobis2(x, pc, z_cam, r_cam, c, work3, inv3)
             if d2 <= hard:
                 keep[c] = True
                 n_keep += 1

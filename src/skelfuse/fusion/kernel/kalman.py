@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["inverse3", "mahalanobis2", "predict", "smooth_previous", "update"]
+__all__ = ["inverse3", "inverse3_at", "mahalanobis2", "predict", "smooth_previous", "update"]
 
 
 @njit(cache=True)
@@ -34,6 +34,29 @@ def inverse3(a, out):
     out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
     out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
     out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+    return True
+
+
+@njit(cache=True)
+def inverse3_at(stack, n, out):
+    """Inverse of the 3×3 matrix ``stack[n]`` (``stack`` ``(N, 3, 3)``) into ``out``;
+    returns False when singular (indexed, not sliced: see :func:`mahalanobis2`)."""
+    c00 = stack[n, 1, 1] * stack[n, 2, 2] - stack[n, 1, 2] * stack[n, 2, 1]
+    c01 = stack[n, 1, 2] * stack[n, 2, 0] - stack[n, 1, 0] * stack[n, 2, 2]
+    c02 = stack[n, 1, 0] * stack[n, 2, 1] - stack[n, 1, 1] * stack[n, 2, 0]
+    det = stack[n, 0, 0] * c00 + stack[n, 0, 1] * c01 + stack[n, 0, 2] * c02
+    if abs(det) < 1e-300:
+        return False
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[1, 0] = c01 * inv
+    out[2, 0] = c02 * inv
+    out[0, 1] = (stack[n, 0, 2] * stack[n, 2, 1] - stack[n, 0, 1] * stack[n, 2, 2]) * inv
+    out[1, 1] = (stack[n, 0, 0] * stack[n, 2, 2] - stack[n, 0, 2] * stack[n, 2, 0]) * inv
+    out[2, 1] = (stack[n, 0, 1] * stack[n, 2, 0] - stack[n, 0, 0] * stack[n, 2, 1]) * inv
+    out[0, 2] = (stack[n, 0, 1] * stack[n, 1, 2] - stack[n, 0, 2] * stack[n, 1, 1]) * inv
+    out[1, 2] = (stack[n, 0, 2] * stack[n, 1, 0] - stack[n, 0, 0] * stack[n, 1, 2]) * inv
+    out[2, 2] = (stack[n, 0, 0] * stack[n, 1, 1] - stack[n, 0, 1] * stack[n, 1, 0]) * inv
     return True
 
 
@@ -93,16 +116,20 @@ def update(x, p, z, r, work3, inv3, gain):
 
 
 @njit(cache=True)
-def mahalanobis2(x, p, z, r, work3, inv3):
+def mahalanobis2(x, p, z, r, c, work3, inv3):
+    """Squared Mahalanobis distance of camera ``c``'s report ``z[c]`` ``(C, 3)`` (covariance
+    ``r[c]`` ``(C, 3, 3)``) from the prediction ``x`` ``(6,)``, ``p`` ``(6, 6)``; 1e300 when
+    the innovation covariance is singular. (Indexed, not sliced: a slice is a new array,
+    and each costs a reference count in the joint loop.)"""
     for i in range(3):
         for j in range(3):
-            work3[i, j] = p[i, j] + r[i, j]
+            work3[i, j] = p[i, j] + r[c, i, j]
     if not inverse3(work3, inv3):
         return 1e300
     d = 0.0
     for i in range(3):
         for j in range(3):
-            d += (z[i] - x[i]) * inv3[i, j] * (z[j] - x[j])
+            d += (z[c, i] - x[i]) * inv3[i, j] * (z[c, j] - x[j])
     return d
 
 

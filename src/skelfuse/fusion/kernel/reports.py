@@ -31,17 +31,17 @@ def keep_best_scored(used, scores_k, body_of_p):
 
 
 @njit(cache=True)
-def _report_covariance(r, sigma, u0, u1, u2, ray_factor):
-    """``r`` ``(3, 3)``: variance ``sigma²`` across the unit viewing ray ``(u0, u1, u2)``
-    and ``(ray_factor · sigma)²`` along it."""
+def _report_covariance(r_cam, c, sigma, u0, u1, u2, ray_factor):
+    """``r_cam[c]`` ``(3, 3)``: variance ``sigma²`` across the unit viewing ray
+    ``(u0, u1, u2)`` and ``(ray_factor · sigma)²`` along it."""
     lat = sigma * sigma
     extra = lat * (ray_factor * ray_factor - 1.0)
-    r[0, 0] = lat + extra * u0 * u0
-    r[1, 1] = lat + extra * u1 * u1
-    r[2, 2] = lat + extra * u2 * u2
-    r[0, 1] = r[1, 0] = extra * u0 * u1
-    r[0, 2] = r[2, 0] = extra * u0 * u2
-    r[1, 2] = r[2, 1] = extra * u1 * u2
+    r_cam[c, 0, 0] = lat + extra * u0 * u0
+    r_cam[c, 1, 1] = lat + extra * u1 * u1
+    r_cam[c, 2, 2] = lat + extra * u2 * u2
+    r_cam[c, 0, 1] = r_cam[c, 1, 0] = extra * u0 * u1
+    r_cam[c, 0, 2] = r_cam[c, 2, 0] = extra * u0 * u2
+    r_cam[c, 1, 2] = r_cam[c, 2, 1] = extra * u1 * u2
 
 
 @njit(cache=True)
@@ -93,7 +93,7 @@ def camera_reports(j, pair, mirrored, root, states, positions, sigmas, cameras, 
         for a in range(3):
             z_raw[c, a] = positions[c, b, src, a]
             z_cam[c, a] = z_raw[c, a] - offset[c, j, a]
-        _report_covariance(r_cam[c], sigma, ux / nu, uy / nu, uz / nu, params.ray_factor)
+        _report_covariance(r_cam, c, sigma, ux / nu, uy / nu, uz / nu, params.ray_factor)
     return any_tracked
 
 
