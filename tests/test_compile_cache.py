@@ -64,28 +64,35 @@ def _cache_files(root: Path) -> list[str]:
     return sorted(p.name for p in root.rglob("*.nbi"))
 
 
-@pytest.mark.parametrize("where", ["beside the sources", "NUMBA_CACHE_DIR", "user-wide"])
-def test_an_edit_to_a_helper_reaches_its_cached_caller_in_another_file(tmp_path, where):
-    plain = _package(tmp_path / "pkgs", "plainpkg", guarded=False)
-    guarded = _package(tmp_path / "pkgs", "guardedpkg", guarded=True)
-    if where == "user-wide":  # a package folder numba cannot write (even as root)
-        for folder in (plain, guarded):
+@pytest.mark.parametrize("numba_cache_dir", [False, True], ids=["default", "NUMBA_CACHE_DIR"])
+def test_an_edit_to_a_helper_reaches_its_cached_caller_in_another_file(tmp_path,
+                                                                       numba_cache_dir):
+    """Without NUMBA_CACHE_DIR numba caches beside the sources, or in its user-wide folder
+    when the package's folder cannot be written (``*ro`` packages); with it, there."""
+    names = ["plain", "guarded"] + ([] if numba_cache_dir else ["plainro", "guardedro"])
+    folders = {n: _package(tmp_path / "pkgs", n + "pkg", guarded="guarded" in n) for n in names}
+    for name, folder in folders.items():
+        if name.endswith("ro"):  # not a folder: numba cannot cache beside it, even as root
             (folder / "__pycache__").write_text("not a folder")
-    env = _env(tmp_path, where)
-    assert _callers(env, "plainpkg", "guardedpkg") == [20, 20]
-    cached_in = {"beside the sources": guarded / "__pycache__",
-                 "NUMBA_CACHE_DIR": tmp_path / "numba-cache",
-                 "user-wide": tmp_path / "user-cache" / "numba"}[where]
-    assert any(name.startswith("caller.caller-") for name in _cache_files(cached_in))
-    for folder in (plain, guarded):
+    env = _env(tmp_path, "NUMBA_CACHE_DIR" if numba_cache_dir else "default")
+    packages = [n + "pkg" for n in names]
+    assert _callers(env, *packages) == [20] * len(names)
+    places = {"guarded": folders["guarded"] / "__pycache__", "guardedro": tmp_path / "user-cache"}
+    if numba_cache_dir:
+        places = {"guarded": tmp_path / "numba-cache"}
+    for name, place in places.items():
+        assert any(f.startswith("caller.caller-") for f in _cache_files(place)), name
+    for folder in folders.values():
         _edit_helper(folder, 2)
     # numba alone runs the old helper inside the cached caller; with the stamp, the new one
-    assert _callers(env, "plainpkg", "guardedpkg") == [20, 30]
-    _edit_helper(guarded, 3)
-    assert _callers(env, "guardedpkg") == [40]
-    stamps = [p for p in cached_in.rglob(cache.STAMP_NAME) if "guardedpkg" in str(p)]
-    assert [p.read_text().strip() for p in stamps] == [
-        cache.source_digest(cache.compiled_sources(guarded))]
+    assert _callers(env, *packages) == [20, 30] * (len(names) // 2)
+    for folder in folders.values():
+        _edit_helper(folder, 3)
+    assert _callers(env, *packages) == [20, 40] * (len(names) // 2)
+    for name, place in places.items():
+        stamps = [p for p in place.rglob(cache.STAMP_NAME) if f"{name}pkg" in str(p)]
+        assert [p.read_text().strip() for p in stamps] == [
+            cache.source_digest(cache.compiled_sources(folders[name]))], name
 
 
 def test_two_processes_starting_at_once_after_an_edit_both_run_the_new_code(tmp_path):

@@ -18,6 +18,7 @@ import time
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..model.calibration import Calibration, CameraCalibration
@@ -61,9 +62,9 @@ def _cached(dispatcher) -> bool:
     ``IndexDataCacheFile._load_index`` drops an index of another numba version or source
     stamp; a key is ``(signature, codegen.magic_tuple(), (sha256 of the bytecode, ...))``).
     Anything unexpected counts as not cached: then a run says it compiles and may not."""
-    if dispatcher.overloads:
-        return True
     try:
+        if dispatcher.overloads:
+            return True
         cache_file = dispatcher._cache._cache_file
         overloads = cache_file._load_index()
         magic = dispatcher.targetctx.codegen().magic_tuple()
@@ -78,12 +79,15 @@ def _cached(dispatcher) -> bool:
 def needs_compiling(*configs: FusionConfig) -> bool:
     """Whether fusing with any of ``configs`` will compile kernels (not only load them from
     numba's cache): decided from the cache's files, before anything runs."""
+    if numba.config.DISABLE_JIT:  # NUMBA_DISABLE_JIT=1: plain Python, nothing compiles
+        return False
     return not all(_cached(entry) for config in configs for entry in entry_points(config))
 
 
 def _misses(configs) -> int:
     entries = {id(e): e for config in configs for e in entry_points(config)}.values()
-    return sum(sum(entry.stats.cache_misses.values()) for entry in entries)
+    return sum(sum(entry.stats.cache_misses.values()) for entry in entries
+               if hasattr(entry, "stats"))  # not with NUMBA_DISABLE_JIT=1
 
 
 def _fuse_one_tick(config: FusionConfig) -> None:
