@@ -25,12 +25,14 @@ switching ``NUMBA_CACHE_DIR`` on and off never loads code stamped for other sour
 Safety:
 
 - Two processes that start at once after an edit: the clean-up runs under an exclusive
-  lock on the stamp file and re-reads the stamp first, so one of them clears the folder and
-  the other finds it done (it never deletes what the first compiled since). Temporary files
-  numba is writing (``*.nbi.tmp.*``) are never touched.
-- A folder that cannot be written (and a stamp that cannot be): nothing is removed, the
-  problem is logged, and numba behaves as it would without this module.
-- Cost: a warm check reads and hashes the ``fusion`` sources (about 20 files, 0.3 MB) and
+  lock (a file beside the stamp) and re-reads the stamp first, so one of them clears the
+  folder and the other finds it done (it never deletes what the first compiled since).
+  Temporary files numba is writing (``*.nbi.tmp.*``) are never touched.
+- The stamp is written after the files are removed, so a crash between the two leaves a
+  folder that is cleared again, never stale code under a new stamp. A stamp that cannot be
+  written is logged as a warning (and that folder is cleared at each start); numba never
+  caches in a folder it cannot write, so that folder is never read-only.
+- Cost: a warm check reads and hashes the ``fusion`` sources (about 20 files, 0.2 MB) and
   one small stamp per cache folder, and asks numba's locator once per source folder: about
   1.5 ms on this project's machine (:attr:`CacheCheck.seconds`; numba's import is not in it).
 
