@@ -33,37 +33,27 @@ def _forget_far_joints(p, tracks, topology, params, cloud):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def constrain_person(p, tracks, people, bones, topology, params, clouds, tick, cloud):
+def constrain_person(p, tracks, people, bones, topology, params, tick, cloud):
     """Person ``p``'s estimate after this tick's updates: impossible joints forgotten,
-    bones learned and constrained (in place in ``tracks``)."""
+    bones learned and constrained (in place in ``tracks``); ``cloud.moved`` ``(J, 3)``
+    receives how far the constraints moved each joint (the particle clouds follow)."""
     x = tracks.x
-    pc = tracks.pc
-    init = tracks.init
     frames = people.frames
-    hist = bones.hist
-    count = bones.count
-    median_bin = bones.median_bin
-    below_median = bones.below_median
-    learned = bones.learned
-    measured = tick.measured
-    tracked_now = tick.tracked_now
-    before = cloud.before
-    topology_bones = topology.bones
+    before, moved = cloud.before, cloud.moved
     _forget_far_joints(p, tracks, topology, params, cloud)
+    moved[:, :] = 0.0
     if not params.constrain:
         return
     frames[p] += 1
-    learn_bone_lengths(hist[p], count[p], median_bin[p],
-                       below_median[p], learned[p], measured[p],
-                       tracked_now[p], topology_bones, frames[p],
+    learn_bone_lengths(bones.hist[p], bones.count[p], bones.median_bin[p],
+                       bones.below_median[p], bones.learned[p], tick.measured[p],
+                       tick.tracked_now[p], topology.bones, frames[p],
                        params.min_samples, params.update_every)
-    if clouds is not None:
-        for j in range(x.shape[1]):
-            for a in range(3):
-                before[j, a] = x[p, j, a]
-    constrain_bones(x[p], pc[p], init[p], learned[p], topology_bones,
+    for j in range(x.shape[1]):
+        for a in range(3):
+            before[j, a] = x[p, j, a]
+    constrain_bones(x[p], tracks.pc[p], tracks.init[p], bones.learned[p], topology.bones,
                     params.tolerance, params.stiffness, params.sweeps)
-    if clouds is not None:  # the clouds follow the corrected estimates
-        for j in range(x.shape[1]):
-            for a in range(3):
-                clouds.shift[p, j, a] += x[p, j, a] - before[j, a]
+    for j in range(x.shape[1]):
+        for a in range(3):
+            moved[j, a] = x[p, j, a] - before[j, a]

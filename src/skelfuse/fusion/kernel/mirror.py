@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..particles import swap_clouds
 from .facing import label_facing, mirrored_by_feet, swap_sides
 
 __all__ = ["check_mirrored", "follow_walk"]
@@ -74,9 +73,10 @@ def _evidence(p, tracks, labels, topology, params):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def check_mirrored(p, tracks, people, labels, topology, params, clouds, dt):
+def check_mirrored(p, tracks, people, labels, topology, params, dt):
     """Weigh this tick's evidence that person ``p``'s estimate is mirrored, and swap it
-    when the count reaches its threshold. ``dt`` seconds since the person's last tick."""
+    when the count reaches its threshold (returns whether it did: the particle clouds are
+    then swapped too). ``dt`` seconds since the person's last tick."""
     x = tracks.x
     pc = tracks.pc
     init = tracks.init
@@ -98,14 +98,12 @@ def check_mirrored(p, tracks, people, labels, topology, params, clouds, dt):
     elif frames[p] < params.settling_frames:
         needed = max(3, needed // 3)
     if against[p] < needed:
-        return
+        return False
     against[p] = 0
     swap_sides(x[p], pc[p], init[p], last_obs[p], offset[p],
                ramp[p], untracked[p], mirror)
-    if clouds is not None:
-        swap_clouds(clouds.parts[p], clouds.logw[p], clouds.states[p], clouds.shift[p],
-                    clouds.uniform[p], mirror)
     for c in range(flags.shape[1]):
         for i in range(flags.shape[2]):
             flags[p, c, i] = not flags[p, c, i]
             pending[p, c, i] = 0
+    return True

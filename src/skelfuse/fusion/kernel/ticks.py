@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..particles import advance_person, follow_moves
+from ..particles import advance_person, follow_moves, swap_clouds
 from .associate import associate
 from .combine import combine
 from .constrain import constrain_person
@@ -132,10 +132,10 @@ def _fuse_joints(k, t, p, obs, tracks, labels, topology, params, best, work):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def _fuse_person(k, t, p, obs, tracks, people, labels, bones, lag, topology, params, outputs,
-                 clouds, work):
-    """One person slot's tick, after association."""
-    tick, cloud = work.tick, work.cloud
+def _measure_person(k, t, p, obs, tracks, labels, topology, params, work):
+    """One person slot's tick after association: each camera's labels, then every joint
+    measured and updated."""
+    tick = work.tick
     best_cam = _best_camera(obs.scores[k], tick.body_of[p])
     if params.auto_labels and best_cam >= 0:
         relabel(obs.positions[k], obs.states[k], obs.scores[k], tick.body_of[p], labels.flags[p],
@@ -149,21 +149,47 @@ def _fuse_person(k, t, p, obs, tracks, people, labels, bones, lag, topology, par
                                               topology.mirror)
     _fuse_joints(k, t, p, obs, tracks, labels, topology, params,
                  (best_cam, best_left, best_right), work)
-    if clouds is not None:
-        advance_person(clouds.parts[p], clouds.logw[p], clouds.states[p], clouds.shift[p],
-                       clouds.uniform[p], clouds.tally[p], cloud.mode, cloud.z, cloud.info,
-                       tracks.x[p], tracks.pc[p], tick.dt[p], topology.process_noise,
-                       tracks.init[p], clouds.params_f, clouds.params_i, clouds.noises,
-                       clouds.counts, clouds.dead, clouds.weights, clouds.hist)
-        follow_moves(tracks.x[p], clouds.shift[p], cloud.share, cloud.old)
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _finish_person(k, t, p, tracks, people, labels, bones, lag, topology, params, outputs,
+                   work):
+    """One person slot's tick after its joints: constraints, the mirror check, the output.
+    Returns whether the estimate was swapped as a whole."""
+    tick = work.tick
     if outputs.store:  # the smoother works on the filter's own states, before constraints
         copy_joint_states(outputs.filtered_x[k, p], outputs.filtered_pc[k, p], tracks.x[p],
                           tracks.pc[p])
-    constrain_person(p, tracks, people, bones, topology, params, clouds, tick, cloud)
+    constrain_person(p, tracks, people, bones, topology, params, tick, work.cloud)
+    swapped = False
     if params.auto_labels:
-        check_mirrored(p, tracks, people, labels, topology, params, clouds, tick.dt[p])
+        swapped = check_mirrored(p, tracks, people, labels, topology, params, tick.dt[p])
     emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, work.linear,
-         cloud)
+         work.cloud)
+    return swapped
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _advance_clouds(p, tracks, topology, params, clouds, work, stage):
+    """The particle filter's part of a person's tick: ``stage`` 0, after the joints, weighs
+    and moves the clouds; ``stage`` 1, after the constraints, moves them by what the
+    constraints moved (and mirrors them with a mirrored estimate, ``stage`` 2)."""
+    cloud = work.cloud
+    if stage == 0:
+        advance_person(clouds.parts[p], clouds.logw[p], clouds.states[p], clouds.shift[p],
+                       clouds.uniform[p], clouds.tally[p], cloud.mode, cloud.z, cloud.info,
+                       tracks.x[p], tracks.pc[p], work.tick.dt[p], topology.process_noise,
+                       tracks.init[p], clouds.params_f, clouds.params_i, clouds.noises,
+                       clouds.counts, clouds.dead, clouds.weights, clouds.hist)
+        follow_moves(tracks.x[p], clouds.shift[p], cloud.share, cloud.old)
+        return
+    if params.constrain:  # the clouds follow the corrected estimates
+        for j in range(tracks.x.shape[1]):
+            for a in range(3):
+                clouds.shift[p, j, a] += cloud.moved[j, a]
+    if stage == 2:
+        swap_clouds(clouds.parts[p], clouds.logw[p], clouds.states[p], clouds.shift[p],
+                    clouds.uniform[p], topology.mirror)
 
 
 @njit(cache=True)
@@ -175,7 +201,9 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
     slot, the person id in each slot (-1 where none), and the tick before smoothed with this
     one (the one-frame fixed lag). Every state tuple (``tracks``, ``people``, ``labels``,
     ``bones``, ``lag``, ``clouds``) is updated in place; ``clouds`` is None unless the
-    particle filter runs. ``work`` is scratch (:class:`~.types.Work`)."""
+    particle filter runs, and only this function (and the particle code) sees it, so the
+    particle filter's entry compiles little beyond the Kalman one. ``work`` is scratch
+    (:class:`~.types.Work`)."""
     tick = work.tick
     for k in range(obs.tick_times.shape[0]):
         t = obs.tick_times[k]
@@ -187,5 +215,10 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
                 emit_absent(k, p, lag, outputs, topology, params, work.cloud)
                 continue
             outputs.person_ids[k, p] = people.person_ids[p]
-            _fuse_person(k, t, p, obs, tracks, people, labels, bones, lag, topology, params,
-                         outputs, clouds, work)
+            _measure_person(k, t, p, obs, tracks, labels, topology, params, work)
+            if clouds is not None:
+                _advance_clouds(p, tracks, topology, params, clouds, work, 0)
+            swapped = _finish_person(k, t, p, tracks, people, labels, bones, lag, topology,
+                                     params, outputs, work)
+            if clouds is not None:
+                _advance_clouds(p, tracks, topology, params, clouds, work, 2 if swapped else 1)

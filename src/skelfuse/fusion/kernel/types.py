@@ -286,6 +286,7 @@ class CloudWork(NamedTuple):
     before: np.ndarray  # (J, 3) positions before the bone constraints
     far: np.ndarray  # (1, J) bool: joints no body reaches
     seen: np.ndarray  # (1, J) bool: joints with an estimate
+    moved: np.ndarray  # (J, 3) how far the bone constraints moved each joint
 
 
 class Work(NamedTuple):
@@ -322,5 +323,5 @@ def work_arrays(people: int, cameras: int, joints: int) -> Work:
             mode=np.zeros(joints, np.int64), z=np.zeros((joints, 3)),
             info=np.zeros((joints, 3, 3)), share=np.ones(joints), old=np.zeros((joints, 6)),
             before=np.zeros((joints, 3)), far=np.zeros((1, joints), np.bool_),
-            seen=np.zeros((1, joints), np.bool_)),
+            seen=np.zeros((1, joints), np.bool_), moved=np.zeros((joints, 3))),
     )
