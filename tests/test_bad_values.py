@@ -20,7 +20,8 @@ from conftest import shared, simulate_folder
 from skelfuse.commands.main import MAX_SIMULATED_PEOPLE, main
 from skelfuse.errors import InputError
 from skelfuse.evaluation.metrics import mpjpe_mm
-from skelfuse.fusion.config import BOUNDS, CHOICES, FusionConfig, load_config
+from skelfuse.fusion.config import BOUNDS, CHOICES, FusionConfig
+from skelfuse.fusion.config_file import load_config
 from skelfuse.fusion.fuser import Fuser, fuse_recording
 from skelfuse.io import read_file
 from skelfuse.io.csv import read_csv, write_camera_csv

@@ -9,7 +9,8 @@ from conftest import best_camera_mpjpe, shared
 from skelfuse.errors import InputError
 from skelfuse.evaluation.baselines import baselines
 from skelfuse.evaluation.metrics import evaluate
-from skelfuse.fusion.config import FusionConfig, defaults_toml, load_config
+from skelfuse.fusion.config import FusionConfig
+from skelfuse.fusion.config_file import defaults_toml, load_config
 from skelfuse.fusion.fuser import fuse_recording
 from skelfuse.model.calibration import Calibration, CameraCalibration
 from skelfuse.model.recording import PoseSequence, Recording

@@ -8,7 +8,7 @@ from .common import EXIT_OK
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..fusion.config import defaults_toml, load_config
+    from ..fusion.config_file import defaults_toml, load_config
 
     print(defaults_toml(None if args.defaults else load_config(args.file)))
     return EXIT_OK

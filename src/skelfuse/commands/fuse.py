@@ -178,7 +178,7 @@ FLAG_KEYS = {"filter.process_noise": "--process-noise", "association.max_people"
 
 def fusion_config(args: argparse.Namespace):
     from ..errors import InputError
-    from ..fusion.config import load_config
+    from ..fusion.config_file import load_config
 
     if args.motion_alias is not None:
         if args.motion_model is not None and args.motion_model != args.motion_alias:
