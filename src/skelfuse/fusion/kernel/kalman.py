@@ -15,49 +15,42 @@ from numba import njit
 __all__ = ["inverse3", "inverse3_at", "mahalanobis2", "predict", "smooth_previous", "update"]
 
 
-@njit(cache=True)
-def inverse3(a, out):
-    """Inverse of a 3×3 matrix into ``out``; returns False when singular."""
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+@njit(cache=True, inline="always")
+def _inverse(a00, a01, a02, a10, a11, a12, a20, a21, a22, out):
+    """Inverse of the 3×3 matrix of these entries into ``out``; False when singular."""
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
     if abs(det) < 1e-300:
         return False
     inv = 1.0 / det
     out[0, 0] = c00 * inv
     out[1, 0] = c01 * inv
     out[2, 0] = c02 * inv
-    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * inv
-    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * inv
-    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * inv
-    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * inv
-    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * inv
-    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * inv
+    out[0, 1] = (a02 * a21 - a01 * a22) * inv
+    out[1, 1] = (a00 * a22 - a02 * a20) * inv
+    out[2, 1] = (a01 * a20 - a00 * a21) * inv
+    out[0, 2] = (a01 * a12 - a02 * a11) * inv
+    out[1, 2] = (a02 * a10 - a00 * a12) * inv
+    out[2, 2] = (a00 * a11 - a01 * a10) * inv
     return True
+
+
+@njit(cache=True)
+def inverse3(a, out):
+    """Inverse of a 3×3 matrix into ``out``; returns False when singular."""
+    return _inverse(a[0, 0], a[0, 1], a[0, 2], a[1, 0], a[1, 1], a[1, 2], a[2, 0], a[2, 1],
+                    a[2, 2], out)
 
 
 @njit(cache=True)
 def inverse3_at(stack, n, out):
     """Inverse of the 3×3 matrix ``stack[n]`` (``stack`` ``(N, 3, 3)``) into ``out``;
     returns False when singular (indexed, not sliced: see :func:`mahalanobis2`)."""
-    c00 = stack[n, 1, 1] * stack[n, 2, 2] - stack[n, 1, 2] * stack[n, 2, 1]
-    c01 = stack[n, 1, 2] * stack[n, 2, 0] - stack[n, 1, 0] * stack[n, 2, 2]
-    c02 = stack[n, 1, 0] * stack[n, 2, 1] - stack[n, 1, 1] * stack[n, 2, 0]
-    det = stack[n, 0, 0] * c00 + stack[n, 0, 1] * c01 + stack[n, 0, 2] * c02
-    if abs(det) < 1e-300:
-        return False
-    inv = 1.0 / det
-    out[0, 0] = c00 * inv
-    out[1, 0] = c01 * inv
-    out[2, 0] = c02 * inv
-    out[0, 1] = (stack[n, 0, 2] * stack[n, 2, 1] - stack[n, 0, 1] * stack[n, 2, 2]) * inv
-    out[1, 1] = (stack[n, 0, 0] * stack[n, 2, 2] - stack[n, 0, 2] * stack[n, 2, 0]) * inv
-    out[2, 1] = (stack[n, 0, 1] * stack[n, 2, 0] - stack[n, 0, 0] * stack[n, 2, 1]) * inv
-    out[0, 2] = (stack[n, 0, 1] * stack[n, 1, 2] - stack[n, 0, 2] * stack[n, 1, 1]) * inv
-    out[1, 2] = (stack[n, 0, 2] * stack[n, 1, 0] - stack[n, 0, 0] * stack[n, 1, 2]) * inv
-    out[2, 2] = (stack[n, 0, 0] * stack[n, 1, 1] - stack[n, 0, 1] * stack[n, 1, 0]) * inv
-    return True
+    return _inverse(stack[n, 0, 0], stack[n, 0, 1], stack[n, 0, 2], stack[n, 1, 0],
+                    stack[n, 1, 1], stack[n, 1, 2], stack[n, 2, 0], stack[n, 2, 1],
+                    stack[n, 2, 2], out)
 
 
 @njit(cache=True)
