@@ -1,7 +1,7 @@
 """Calibration from the user's own skeleton: each camera's pose from the joints it shares.
 
 :func:`kabsch_calibration` is the plain method: every camera is aligned to a reference camera
-by a robust rigid fit (iteratively reweighted Kabsch, :func:`skelfuse.geometry.
+by a robust rigid fit (iteratively reweighted Kabsch, :func:`skelfuse.model.geometry.
 robust_rigid_fit`) on the joints both cameras track in frames they share. A camera that sees
 the user's back reports the skeleton mirrored; both labellings are tried and the one that
 fits better is kept. The world frame is the reference camera's. ``skelfuse fuse`` runs it when

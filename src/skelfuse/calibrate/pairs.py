@@ -9,7 +9,7 @@ frame: joint by joint with the same names ("straight") or with left and right sw
 RANSAC (Fischler and Bolles 1981) over frames: a hypothesis is the rigid fit (Kabsch, no
 scale) of one frame's joints under one labelling; it scores the frames whose median joint
 residual under their better labelling is within 15 cm. The winner is refined with
-iteratively reweighted Kabsch (:func:`skelfuse.geometry.robust_rigid_fit`) on every frame it
+iteratively reweighted Kabsch (:func:`skelfuse.model.geometry.robust_rigid_fit`) on every frame it
 explains (within three times the typical frame residual, so the cut adapts to the tracker's
 noise), each frame's labelling re-chosen after every refit.
 """

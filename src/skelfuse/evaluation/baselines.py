@@ -1,6 +1,6 @@
 """Baselines a fused estimate must beat: each camera alone, the best camera, the naive average.
 
-All are built from a :class:`~skelfuse.recording.Recording` with a calibration and ground
+All are built from a :class:`~skelfuse.model.recording.Recording` with a calibration and ground
 truth, on the truth's skeleton and persons:
 
 - **each camera alone**: the camera's joints in the world frame through its calibration

@@ -156,8 +156,8 @@ def plot_error_per_joint(rows: Mapping[str, Evaluation], path: str | PathLike[st
     ----------
     rows:
         Evaluations by name, in legend order: the estimate first, then the baselines (as
-        :func:`skelfuse.report.format_table` takes them). All must be of the same truth, so
-        share ``joint_names``; a joint a row never estimated (NaN) has no bar there.
+        :func:`skelfuse.evaluation.report.format_table` takes them). All must be of the same
+        truth, so share ``joint_names``; a joint a row never estimated (NaN) has no bar there.
     path:
         Where to write the 1200 × 700 px PNG; replaced atomically.
 
@@ -232,7 +232,8 @@ def plot_trajectory(
         Ground truth, world frame, metres, seconds on the world clock.
     estimates:
         Pose sequences by name, in legend order. Each is brought onto the truth as
-        :func:`skelfuse.metrics.evaluate` does it (:func:`skelfuse.metrics.align_to_truth`):
+        :func:`skelfuse.evaluation.metrics.evaluate` does it
+        (:func:`skelfuse.evaluation.metrics.align_to_truth`):
         every truth frame takes the estimate frame nearest in time within half the truth's
         median period (:func:`skelfuse.sync.match_frames`), persons go by least distance, and
         joints by name. Gaps of up to three truth frames are bridged, so an estimate at a lower

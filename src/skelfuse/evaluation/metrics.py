@@ -1,6 +1,6 @@
 """Metrics that judge a fused estimate against ground truth.
 
-Both sides are :class:`~skelfuse.recording.PoseSequence` objects: world frame, metres, seconds
+Both sides are :class:`~skelfuse.model.recording.PoseSequence` objects: world frame, metres, seconds
 on the world clock. :func:`evaluate` first brings the estimate onto the truth
 (:func:`align_to_truth`):
 

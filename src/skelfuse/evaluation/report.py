@@ -2,9 +2,10 @@
 
 ``skelfuse eval ESTIMATE --truth RECORDING [--json OUT]`` reads a fused estimate (the fused
 CSV layout ``frame,time,body,joint,x,y,z`` in the world frame, or a native recording holding
-one such stream), judges it against the ground truth of RECORDING (:func:`skelfuse.metrics.
-evaluate`), judges the baselines built from RECORDING's cameras the same way
-(:func:`skelfuse.baselines.baselines`), and prints one table with the estimate first.
+one such stream), judges it against the ground truth of RECORDING
+(:func:`skelfuse.evaluation.metrics.evaluate`), judges the baselines built from RECORDING's
+cameras the same way
+(:func:`skelfuse.evaluation.baselines.baselines`), and prints one table with the estimate first.
 """
 
 from __future__ import annotations

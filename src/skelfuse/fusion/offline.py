@@ -13,7 +13,7 @@ returns and ``skelfuse fuse`` writes:
 - the ``holt`` and ``one-euro`` baselines smooth each person's unfiltered estimates.
 
 Chunks are :class:`FusedChunk` objects in the tick loop's slot layout; :class:`PoseCollector`
-gathers them into a :class:`~skelfuse.recording.PoseSequence` with one column per person in
+gathers them into a :class:`~skelfuse.model.recording.PoseSequence` with one column per person in
 order of first appearance, the layout :func:`~skelfuse.io.fused_csv.FusedCsvWriter` also writes.
 Recordings shorter than a smoothing window give exactly what one pass over all ticks gives;
 without ``--smooth``, recordings of any length do.

@@ -75,7 +75,7 @@ def read_file(path: str | PathLike[str], name: str | None = None, *,
 
     ``name`` renames the camera of a single-camera file (the default is the file's stem).
     Joints beyond ``max_range`` metres of their camera are an error or are left out, as
-    ``out_of_range`` says (:func:`~skelfuse.recording.limit_range`).
+    ``out_of_range`` says (:func:`~skelfuse.model.recording.limit_range`).
     """
     path = fspath(path)
     fmt = detect_format(path)

@@ -79,7 +79,7 @@ def read(path: str, name: str | None = None) -> list[CameraStream]:
 
     Returns
     -------
-    A list of one :class:`~skelfuse.recording.CameraStream` on the Azure Kinect skeleton:
+    A list of one :class:`~skelfuse.model.recording.CameraStream` on the Azure Kinect skeleton:
     ``timestamps`` ``(T,)`` seconds (µs / 1e6), ``body_ids`` ``(T, B)`` the ``body_idx``
     values, and either ``positions`` ``(T, B, 32, 3)`` metres in the Kinect v2 camera frame
     (x left, y up, z forward) with ``states`` ``(T, B, 32)`` from the confidence levels
@@ -140,7 +140,7 @@ def read(path: str, name: str | None = None) -> list[CameraStream]:
 def index(path: str, name: str | None = None, *, max_range: float = MAX_RANGE_M,
           out_of_range: str = "error") -> list[StreamSource]:
     """Scan the file once, checking every value as :func:`read` does (and the range, see
-    :func:`~skelfuse.recording.limit_range`), and return one
+    :func:`~skelfuse.model.recording.limit_range`), and return one
     :class:`~skelfuse.io.source.StreamSource` that reads ranges of frames from it later.
 
     Only each frame's timestamp, body ids, byte offset and line number are kept: an hour of

@@ -194,7 +194,7 @@ def read(path: str, name: str | None = None) -> list[CameraStream]:
 
     Returns
     -------
-    A list of one :class:`~skelfuse.recording.CameraStream` on the Azure Kinect skeleton:
+    A list of one :class:`~skelfuse.model.recording.CameraStream` on the Azure Kinect skeleton:
     ``positions`` ``(T, B, 32, 3)`` metres in the Kinect v2 camera frame (x left, y up,
     z forward), ``states`` ``(T, B, 32)`` (2 for every joint of a reported body unless a
     ``confidence_level`` says otherwise), ``orientations`` ``(T, B, 32, 4)`` ``(w, x, y, z)``

@@ -61,7 +61,7 @@ def read(path: str, name: str | None = None) -> list[CameraStream]:
 
     Returns
     -------
-    A list of one :class:`~skelfuse.recording.CameraStream` on the Kinect v1 skeleton:
+    A list of one :class:`~skelfuse.model.recording.CameraStream` on the Kinect v1 skeleton:
     ``positions`` ``(T, B, 20, 3)`` metres in the Kinect v2 camera frame (x left, y up,
     z forward), ``B`` 1 (0 if no frame holds a body), ``states`` ``(T, B, 20)`` 2 for every
     joint (0 for a joint at exactly the origin), ``body_ids`` 0 where the body is present and

@@ -41,7 +41,7 @@ class StreamSource:
     Attributes
     ----------
     name, skeleton, source_format, timestamps_nominal, metadata:
-        As in :class:`~skelfuse.recording.CameraStream`.
+        As in :class:`~skelfuse.model.recording.CameraStream`.
     timestamps:
         ``(T,)`` float64 seconds on the camera's clock, strictly increasing.
     body_ids:
@@ -216,7 +216,7 @@ class _quiet:
     def __enter__(self):
         import logging
 
-        self._logger = logging.getLogger("skelfuse.recording")
+        self._logger = logging.getLogger("skelfuse.model.recording")
         self._level = self._logger.level
         self._logger.setLevel(logging.ERROR)
 

@@ -3,7 +3,7 @@
 Pure functions on arrays. Inputs are the true joints in the world frame, ``(T, P, J, 3)``
 metres (T frames, P people), the people's facing directions ``(T, P, 3)``, the camera's
 ``world_from_camera`` and a :class:`~skelfuse.sim.sensors.SensorModel`; the output is what the
-camera's skeleton tracker would report, as a :class:`~skelfuse.recording.CameraStream`.
+camera's skeleton tracker would report, as a :class:`~skelfuse.model.recording.CameraStream`.
 
 What is modelled, in order: the tracker's skeleton scale; capture phase; projection into the
 camera; detection (the pelvis must be in view); field of view and range (joints outside are

@@ -187,7 +187,7 @@ def load_motion(
         ``"sample"``).
     skeleton:
         Target skeleton: ``"kinect_v2"`` (default), ``"kinect_v1"``, ``"azure_kinect"`` (any
-        spelling :func:`~skelfuse.skeletons.get_skeleton` accepts), or a definition that
+        spelling :func:`~skelfuse.model.skeletons.get_skeleton` accepts), or a definition that
         Kinect v2 joints map onto.
     rate:
         Output frame rate (Hz); None keeps the file's own.

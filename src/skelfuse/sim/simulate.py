@@ -1,7 +1,7 @@
 """``skelfuse simulate``: real motion capture seen by a rig of simulated depth cameras.
 
 :func:`simulate` turns a motion clip (a BVH file or a shipped clip) into a
-:class:`~skelfuse.recording.Recording` with one stream per camera, the true extrinsics as its
+:class:`~skelfuse.model.recording.Recording` with one stream per camera, the true extrinsics as its
 calibration and the true joints as its ground truth; :func:`simulate_to_folder` writes what
 ``skelfuse simulate`` promises (INTERFACES.md). Runs are deterministic for a seed: the same
 arguments give byte-identical files.
