@@ -1,6 +1,6 @@
 """numba's on-disk cache follows every edit: a cached caller runs the new code of a helper
-edited in another file, wherever numba keeps its cache, also when two processes start at
-once; and the fusion package's stamp matches its sources."""
+edited in another file, wherever numba keeps its cache, also in two processes that start at
+once; and the fusion package's stamp matches its sources where numba keeps the kernels."""
 
 from __future__ import annotations
 
@@ -49,15 +49,21 @@ def _env(tmp_path: Path, where: str) -> dict:
     return env
 
 
-def _callers(env: dict, *packages: str) -> list[int]:
+def _callers(env: dict, *packages: str, processes: int = 1) -> list[int]:
     """``caller(1)`` of each package, in a fresh process (numba reads its cache at the first
-    call of a process)."""
+    call of a process); with ``processes`` > 1, that many started at once, which must agree."""
     code = ("import importlib, sys\nfor name in sys.argv[1:]:\n"
             "    print(importlib.import_module(name + '.caller').caller(1))\n")
-    done = subprocess.run([sys.executable, "-c", code, *packages], env=env, capture_output=True,
-                          text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return [int(line) for line in done.stdout.split()]
+    children = [subprocess.Popen([sys.executable, "-c", code, *packages], env=env, text=True,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                for _ in range(processes)]
+    results = []
+    for child in children:
+        out, err = child.communicate(timeout=300)
+        assert child.returncode == 0, err
+        results.append([int(line) for line in out.split()])
+    assert all(result == results[0] for result in results), results
+    return results[0]
 
 
 def _cache_files(root: Path) -> list[str]:
@@ -84,8 +90,9 @@ def test_an_edit_to_a_helper_reaches_its_cached_caller_in_another_file(tmp_path,
         assert any(f.startswith("caller.caller-") for f in _cache_files(place)), name
     for folder in folders.values():
         _edit_helper(folder, 2)
-    # numba alone runs the old helper inside the cached caller; with the stamp, the new one
-    assert _callers(env, *packages) == [20, 30] * (len(names) // 2)
+    # numba alone runs the old helper inside the cached caller; with the stamp, the new one,
+    # also in two processes that start at once (one clears the cache, the other finds it done)
+    assert _callers(env, *packages, processes=2) == [20, 30] * (len(names) // 2)
     for folder in folders.values():
         _edit_helper(folder, 3)
     assert _callers(env, *packages) == [20, 40] * (len(names) // 2)
@@ -93,23 +100,6 @@ def test_an_edit_to_a_helper_reaches_its_cached_caller_in_another_file(tmp_path,
         stamps = [p for p in place.rglob(cache.STAMP_NAME) if f"{name}pkg" in str(p)]
         assert [p.read_text().strip() for p in stamps] == [
             cache.source_digest(cache.compiled_sources(folders[name]))], name
-
-
-def test_two_processes_starting_at_once_after_an_edit_both_run_the_new_code(tmp_path):
-    folder = _package(tmp_path / "pkgs", "racepkg", guarded=True)
-    env = _env(tmp_path, "beside the sources")
-    assert _callers(env, "racepkg") == [20]
-    _edit_helper(folder, 5)
-    code = "from racepkg.caller import caller; print(caller(1))"
-    children = [subprocess.Popen([sys.executable, "-c", code], env=env, text=True,
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-                for _ in range(2)]
-    outputs = [child.communicate(timeout=300) for child in children]
-    assert [child.returncode for child in children] == [0, 0], outputs
-    assert [int(out) for out, _ in outputs] == [60, 60]
-    assert _callers(env, "racepkg") == [60]
-    stamp = (folder / "__pycache__" / cache.STAMP_NAME).read_text().strip()
-    assert stamp == cache.source_digest(cache.compiled_sources(folder))
 
 
 def test_a_cache_folder_whose_stamp_cannot_be_written_is_a_warning_not_a_failure(tmp_path,

@@ -52,8 +52,8 @@ def test_compiling_is_said_once_then_a_line_every_interval_off_a_terminal():
 
 def test_on_a_terminal_compiling_is_one_line_that_ends_with_the_seconds_taken():
     stream = _Terminal()
-    with CompileNote("demo", stream):
-        time.sleep(1.3)
+    with CompileNote("demo", stream, refresh=0.05):
+        time.sleep(0.28)
     text = stream.getvalue()
     assert text.startswith(f"skelfuse demo: {COMPILING}") and text.endswith(" s\n")
     assert text.count("\n") == 1 and text.count("\r") >= 2  # rewritten in place

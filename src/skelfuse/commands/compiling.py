@@ -25,12 +25,13 @@ class CompileNote:
     stderr) "skelfuse fuse: compiling the fusion kernel, first run only" at once and shows
     the elapsed seconds until the block ends.
 
-    ``interval`` is the seconds between progress lines where ``stream`` is not a terminal
-    (on one, the line is rewritten every second)."""
+    ``interval`` is the seconds between progress lines where ``stream`` is not a terminal,
+    ``refresh`` those between rewrites of the line on a terminal."""
 
-    def __init__(self, command: str, stream: TextIO | None = None,
-                 interval: float = 10.0) -> None:
-        self.command, self.stream, self.interval = command, stream, interval
+    def __init__(self, command: str, stream: TextIO | None = None, interval: float = 10.0,
+                 refresh: float = 1.0) -> None:
+        self.command, self.stream = command, stream
+        self.interval, self.refresh = interval, refresh
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._begin = 0.0
@@ -44,7 +45,7 @@ class CompileNote:
 
     def _show(self) -> None:
         terminal = self._terminal()
-        while not self._stop.wait(1.0 if terminal else self.interval):
+        while not self._stop.wait(self.refresh if terminal else self.interval):
             elapsed = time.monotonic() - self._begin
             if terminal:
                 print(f"\rskelfuse {self.command}: {COMPILING} ... {elapsed:.0f} s", end="",
