@@ -139,3 +139,23 @@ print(sorted(m for m in sys.modules if m == "numba" or m.startswith("skelfuse.fu
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[-1] == "[]"
     assert "compiling" not in done.stderr
+
+
+def test_a_cached_kalman_loop_does_not_count_for_the_particle_filter():
+    """The tick loop is compiled once for the Kalman filter and once for the particle
+    filter: each configuration looks for its own in the cache, so a particle run after a
+    Kalman one still says that it compiles."""
+    from skelfuse.fusion import warmup
+    from skelfuse.fusion.config import FusionConfig
+    from skelfuse.fusion.kernel import ticks
+
+    kalman = FusionConfig()
+    particle = kalman.with_changes(filter={"kind": "particle"})
+    warmup.warm_up(kalman, particle)
+    signatures = list(ticks.fuse_ticks.overloads)
+    kalman_wants = [warmup._signature_wanted(ticks.fuse_ticks, kalman, s) for s in signatures]
+    particle_wants = [warmup._signature_wanted(ticks.fuse_ticks, particle, s)
+                      for s in signatures]
+    assert any(kalman_wants) and any(particle_wants)
+    # no compiled loop serves both
+    assert not any(a and b for a, b in zip(kalman_wants, particle_wants, strict=True))

@@ -54,7 +54,19 @@ def entry_points(config: FusionConfig) -> tuple:
     return (kernel.fuse_ticks, glitches.far_joints)
 
 
-def _cached(dispatcher) -> bool:
+def _signature_wanted(dispatcher, config: FusionConfig, signature) -> bool:
+    """Whether a compiled ``signature`` of ``dispatcher`` is the one ``config`` runs: the
+    tick loop has one for the Kalman filter (no clouds) and one for the particle filter."""
+    if dispatcher is not kernel.fuse_ticks:
+        return True
+    try:
+        particle = str(signature[9]).startswith("Clouds")  # fuse_ticks(..., clouds, work)
+    except (IndexError, TypeError):
+        return True
+    return particle == (config.filter.kind == "particle")
+
+
+def _cached(dispatcher, config: FusionConfig) -> bool:
     """``dispatcher`` has code in this process, or an entry in numba's on-disk cache made
     by this numba for this machine from the function's current code.
 
@@ -63,13 +75,14 @@ def _cached(dispatcher) -> bool:
     stamp; a key is ``(signature, codegen.magic_tuple(), (sha256 of the bytecode, ...))``).
     Anything unexpected counts as not cached: then a run says it compiles and may not."""
     try:
-        if dispatcher.overloads:
+        if any(_signature_wanted(dispatcher, config, sig) for sig in dispatcher.overloads):
             return True
         cache_file = dispatcher._cache._cache_file
         overloads = cache_file._load_index()
         magic = dispatcher.targetctx.codegen().magic_tuple()
         code = hashlib.sha256(dispatcher.py_func.__code__.co_code).hexdigest()
         return any(key[1] == magic and key[2][0] == code
+                   and _signature_wanted(dispatcher, config, key[0])
                    and os.path.exists(cache_file._data_path(name))
                    for key, name in overloads.items())
     except (AttributeError, IndexError, TypeError, ValueError, OSError):
@@ -81,7 +94,8 @@ def needs_compiling(*configs: FusionConfig) -> bool:
     numba's cache): decided from the cache's files, before anything runs."""
     if numba.config.DISABLE_JIT:  # NUMBA_DISABLE_JIT=1: plain Python, nothing compiles
         return False
-    return not all(_cached(entry) for config in configs for entry in entry_points(config))
+    return not all(_cached(entry, config) for config in configs
+                   for entry in entry_points(config))
 
 
 def _misses(configs) -> int:
