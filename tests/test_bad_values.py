@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import shared, simulate_folder
@@ -231,6 +231,9 @@ def configurations(draw):
 @settings(max_examples=40, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(changes=configurations())
+# found by this test: weights so small that their square underflows divided by zero
+@example(changes={"rule": {"rule": "weighted-average", "other_weight": 2.2485169112991733e-230},
+                  "filter": {"kind": "particle"}, "particles": {"count": 64}})
 def test_any_accepted_configuration_fuses_to_skeletons(two_people, changes):
     """Many settings at their extremes at once (the way a fuzzer or a hasty user sets them):
     the filter may be poor, but it never lets a joint run away."""

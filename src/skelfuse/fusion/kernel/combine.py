@@ -56,7 +56,7 @@ def _weighted_mean(rule, best_cam, params, keep, z_cam, z_raw, r_cam, z, raw_z, 
                 raw_z[a] += w * z_raw[c, a]
                 for b in range(3):
                     r[a, b] += w * w * r_cam[c, a, b]
-    if total <= 0.0:
+    if total * total <= 0.0:  # no weight at all, or weights so small they underflow
         return False
     for a in range(3):
         z[a] /= total
