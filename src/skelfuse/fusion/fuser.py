@@ -161,18 +161,21 @@ class Fuser:
         that are final, in order (see :meth:`step`)."""
         if self._sync is None:
             return []
-        return [frame for time, frameset in self._sync.due(now)
-                if (frame := self.step(time, frameset)) is not None]
+        return self._fuse_due(self._sync.due(now))
 
     def finish(self) -> list[FusedFrame]:
         """End of a live session: fuse every tick still waiting, then flush the lag."""
         frames = []
         if self._sync is not None:
-            frames = [frame for time, frameset in self._sync.flush()
-                      if (frame := self.step(time, frameset)) is not None]
+            frames = self._fuse_due(self._sync.flush())
             self._sync = None
         last = self.flush()
         return frames + ([last] if last is not None else [])
+
+    def _fuse_due(self, ticks) -> list[FusedFrame]:
+        """Step through the synchroniser's ``(time, frameset)`` ticks; the final frames."""
+        return [frame for time, frameset in ticks
+                if (frame := self.step(time, frameset)) is not None]
 
     def flush(self) -> FusedFrame | None:
         """The tick still held for the fixed lag (unsmoothed: no tick follows it), or None.
