@@ -3,11 +3,15 @@
 Importing this package first makes numba's on-disk cache of every compiled module of
 ``skelfuse.fusion`` match the current sources (:func:`~skelfuse.fusion.kernel.cache.
 refresh`): numba would otherwise go on running a caller's cached code after an edit to a
-helper in another file. Every compiled module imports this package before its first call
-(``particles`` and ``observe`` import kernel modules; ``draws`` is imported by
-``particles``).
+helper in another file. It then lets skelfuse's compiled functions leave their callees'
+optimisation and machine code to the function Python calls (:mod:`~skelfuse.fusion.kernel.
+linking`), which compiles the call tree once instead of once per level. Every compiled
+module imports this package before its first call (``particles`` and ``observe`` import
+kernel modules; ``draws`` is imported by ``particles``).
 """
 
 from . import cache as _cache
+from . import linking as _linking
 
 _cache.refresh()
+_linking.install()
