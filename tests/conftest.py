@@ -52,10 +52,11 @@ def _configs():
 
 def pytest_configure(config) -> None:
     """Start compiling the kernels numba's cache lacks before collection, in one child
-    process per distinct set of entry points (the Kalman and particle kernels side by side
-    on two cores once they are separate), so compiling overlaps collection;
-    :func:`pytest_collection_finish` waits for them."""
-    if config.option.collectonly:
+    process per distinct set of entry points, so compiling overlaps collection; the Kalman
+    and particle tick loops share their entry points and most of their stages, so one
+    process compiles both (two side by side took longer: each compiled the shared stages).
+    The wait is in :func:`pytest_sessionstart` or :func:`pytest_collection_finish`."""
+    if config.option.collectonly or hasattr(config, "workerinput"):  # an xdist worker
         return
     from skelfuse.fusion.warmup import entry_points, needs_compiling
 
@@ -71,10 +72,15 @@ def pytest_configure(config) -> None:
                                            stderr=subprocess.DEVNULL))
 
 
-def pytest_collection_finish(session) -> None:
-    """Wait for the compiling children before the first test, saying so, so that no test's
-    duration holds the compile time and no subprocess a test starts races an unfinished
-    cache. A child that failed or hung leaves the compiling to :func:`compiled_kernels`."""
+def _distributed(config) -> bool:
+    """pytest-xdist runs this session's tests in worker processes (``-n``)."""
+    return bool(getattr(config.option, "numprocesses", None)) and config.pluginmanager.has_plugin(
+        "dsession")
+
+
+def _wait_for_compilers(session) -> None:
+    """Wait for the compiling children, saying so; a child that failed or hung leaves the
+    compiling to :func:`compiled_kernels`."""
     if not _COMPILING:
         return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
@@ -90,6 +96,21 @@ def pytest_collection_finish(session) -> None:
     if reporter is not None:
         reporter.write_line(f"compiled the fusion kernels in "
                             f"{time.monotonic() - _STARTED[0]:.0f} s")
+    _COMPILING.clear()
+
+
+def pytest_sessionstart(session) -> None:
+    """With pytest-xdist, wait here, before the workers start (each would otherwise compile
+    what the children are compiling)."""
+    if _distributed(session.config):
+        _wait_for_compilers(session)
+
+
+def pytest_collection_finish(session) -> None:
+    """Without pytest-xdist, wait once the tests are collected, before the first runs, so
+    that compiling overlaps collection, no test's duration holds the compile time and no
+    subprocess a test starts races an unfinished cache."""
+    _wait_for_compilers(session)
 
 
 def pytest_unconfigure(config) -> None:

@@ -147,3 +147,41 @@ def test_every_module_numba_caches_is_in_the_digest():
     assert cached == {p.resolve() for p in cache.compiled_sources()}
     assert {p.name for p in cached} >= {"ticks.py", "kalman.py", "particles.py", "draws.py",
                                         "glitches.py"}
+
+
+def test_saves_of_skelfuse_functions_into_numba_s_cache_hold_a_lock_across_processes(
+        tmp_path, monkeypatch):
+    """Two processes compiling side by side both rewrite ``fuse_ticks``' index: each save
+    of a skelfuse function happens under an exclusive lock (another process, or another
+    open of the lock file, cannot take it meanwhile); other packages' saves take none."""
+    import fcntl
+    import importlib.util
+
+    from numba.core.caching import IndexDataCacheFile
+
+    held = []
+    save = IndexDataCacheFile.save
+
+    def spying_save(self, key, data):
+        lock = Path(self._cache_path, cache.SAVE_LOCK)
+        with open(lock, "a") as other:
+            try:
+                fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                held.append(False)
+                fcntl.flock(other, fcntl.LOCK_UN)
+            except BlockingIOError:
+                held.append(True)
+        return save(self, key, data)
+
+    monkeypatch.setattr(IndexDataCacheFile, "save", spying_save)
+    for module in ("skelfuse.probe_locked", "elsewhere_locked"):
+        path = tmp_path / (module.replace(".", "_") + ".py")
+        path.write_text("from numba import njit\n\n\n@njit(cache=True)\ndef twice(x):\n"
+                        "    return 2 * x\n")
+        spec = importlib.util.spec_from_file_location(module, path)
+        probe = sys.modules[module] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(probe)
+        monkeypatch.delitem(sys.modules, module)
+        assert probe.twice(3) == 6 and probe.twice(1.5) == 3.0
+    assert held == [True, True, False, False]
+    assert cache.lock_saves()  # installed on import of the kernel, and idempotent

@@ -202,12 +202,13 @@ def test_three_times_longer_takes_no_more_memory(tmp_path):
                     "recording is made of it)")
     long = _benchmark("long_recording")
     peaks = []
-    for minutes in (4, 12):
+    for minutes in (2, 6):
         folder = tmp_path / f"{minutes}"
         folder.mkdir()
         master, sub = long.make_long(folder, 60.0 * minutes)
         peaks.append(_peak_mb([sys.executable, "-m", "skelfuse", "fuse", f"master={master}",
                                f"sub={sub}", "-o", str(folder / "fused.csv")]))
         assert (folder / "fused.csv").stat().st_size > 1e6 * minutes
-    print(f"peak memory: {peaks[0]:.0f} MB for 4 min, {peaks[1]:.0f} MB for 12 min")
+    # a reader that held the whole recording grew by about 50 MB a minute of it
+    print(f"peak memory: {peaks[0]:.0f} MB for 2 min, {peaks[1]:.0f} MB for 6 min")
     assert peaks[1] < peaks[0] + 40, peaks

@@ -36,6 +36,13 @@ Safety:
   one small stamp per cache folder, and asks numba's locator once per source folder: about
   1.5 ms on this project's machine (:attr:`CacheCheck.seconds`; numba's import is not in it).
 
+Two processes compiling at once (the Kalman and the particle kernel side by side, or two
+runs started together) both add to the index of a function with several signatures
+(``fuse_ticks``): numba reads the index, adds its entry and writes it back, so one of two
+concurrent saves would be lost, and both could pick the same data file name. :func:`
+lock_saves` makes that read-modify-write exclusive across processes for skelfuse's
+functions (the lock file ``skelfuse-save.lock`` beside the index).
+
 Not covered: constants a compiled function reads from a module numba does not cache (they
 are frozen into its machine code): the kernels keep their codes in compiled modules. And a
 process that imported the old sources and compiles after the clean-up still saves code of
@@ -57,13 +64,15 @@ from pathlib import Path
 
 from numba.core.caching import CompileResultCacheImpl
 
-__all__ = ["STAMP_NAME", "CacheCheck", "cache_files", "cache_folder", "compiled_sources",
-           "last_check", "refresh", "source_digest"]
+__all__ = ["SAVE_LOCK", "STAMP_NAME", "CacheCheck", "cache_files", "cache_folder",
+           "compiled_sources", "last_check", "lock_saves", "refresh", "source_digest"]
 
 log = logging.getLogger(__name__)
 
 #: The stamp file written into every cache folder: the hex digest of the sources.
 STAMP_NAME = "skelfuse-sources.stamp"
+#: The lock file taken around every save of a skelfuse function into numba's cache.
+SAVE_LOCK = "skelfuse-save.lock"
 #: ``skelfuse/fusion``: the layer that holds every compiled module.
 FUSION = Path(__file__).resolve().parents[1]
 #: numba's ``njit`` or ``jit`` decorator with the ``cache`` option switched on.
@@ -264,3 +273,41 @@ def last_check() -> CacheCheck:
     """The check of ``skelfuse.fusion``'s compiled modules made on import (made now if it
     was not)."""
     return _last if _last is not None else refresh()
+
+
+_saves_locked = False
+
+
+def lock_saves() -> bool:
+    """Make numba's saves of skelfuse's compiled functions exclusive across processes (see
+    the module docstring); idempotent. False when numba's cache is not as expected (then
+    saves stay as numba makes them)."""
+    global _saves_locked
+    if _saves_locked:
+        return True
+    try:
+        from numba.core.caching import Cache
+        save = Cache.save_overload
+    except (ImportError, AttributeError) as error:
+        log.debug("compiled cache: saves not locked: %s", error)
+        return False
+
+    def save_overload_locked(self, sig, data):
+        module = getattr(getattr(self, "_py_func", None), "__module__", "") or ""
+        folder = getattr(self, "_cache_path", None)
+        if not module.startswith("skelfuse.") or folder is None:
+            return save(self, sig, data)
+        try:
+            os.makedirs(folder, exist_ok=True)
+            lock = _locked(Path(folder, SAVE_LOCK))
+            lock.__enter__()
+        except OSError:  # numba cannot save there either; it says so itself
+            return save(self, sig, data)
+        try:
+            return save(self, sig, data)
+        finally:
+            lock.__exit__(None, None, None)
+
+    Cache.save_overload = save_overload_locked
+    _saves_locked = True
+    return True
