@@ -3,6 +3,8 @@ kernels compiled once for the whole session."""
 
 from __future__ import annotations
 
+import contextlib
+import os
 import subprocess
 import sys
 import time
@@ -33,8 +35,14 @@ def shared_data() -> Path:
 
 
 # ----- the fusion kernels, compiled once per session --------------------------------------
+#
+# One child process compiles the Kalman and particle kernels into numba's on-disk cache
+# while the tests that never fuse run (a test module says so with ``USES_KERNELS = False``;
+# those modules run first). The child holds an exclusive lock on a file for as long as it
+# compiles; the first test that fuses, in this process or in any pytest-xdist worker, waits
+# on that lock and then loads the kernels from the cache. So the suite compiles once.
 
-#: Child processes compiling the kernels into numba's on-disk cache (see pytest_configure).
+#: The child compiling the kernels (see pytest_configure), and when it started.
 _COMPILING: list[subprocess.Popen] = []
 _STARTED: list[float] = []
 #: The filter kinds whose kernels the session warms up.
@@ -42,6 +50,10 @@ _KINDS = ("kalman", "particle")
 _CHILD = ("import sys; from skelfuse.fusion.config import FusionConfig; "
           "from skelfuse.fusion.warmup import warm_up; "
           "warm_up(*(FusionConfig().with_changes(filter={'kind': k}) for k in sys.argv[1:]))")
+#: The environment variable naming the lock file the compiling child holds (workers
+#: inherit it from the controller).
+_LOCK_VARIABLE = "SKELFUSE_TEST_COMPILE_LOCK"
+_ready: list[bool] = []
 
 
 def _configs():
@@ -51,66 +63,44 @@ def _configs():
 
 
 def pytest_configure(config) -> None:
-    """Start compiling the kernels numba's cache lacks before collection, in one child
-    process per distinct set of entry points, so compiling overlaps collection; the Kalman
-    and particle tick loops share their entry points and most of their stages, so one
-    process compiles both (two side by side took longer: each compiled the shared stages).
-    The wait is in :func:`pytest_sessionstart` or :func:`pytest_collection_finish`."""
+    """Start the compiling child when numba's cache lacks a kernel (in the controller of an
+    xdist run, never in its workers). The Kalman and particle loops share most of their
+    stages, so one process compiles both (two side by side took longer)."""
     if config.option.collectonly or hasattr(config, "workerinput"):  # an xdist worker
         return
-    from skelfuse.fusion.warmup import entry_points, needs_compiling
+    from skelfuse.fusion.warmup import needs_compiling
 
-    groups: dict[frozenset, list[str]] = {}
-    for kind, fusion_config in zip(_KINDS, _configs(), strict=True):
-        if needs_compiling(fusion_config):
-            key = frozenset(id(entry) for entry in entry_points(fusion_config))
-            groups.setdefault(key, []).append(kind)
-    _STARTED.append(time.monotonic())
-    for kinds in groups.values():
-        _COMPILING.append(subprocess.Popen([sys.executable, "-c", _CHILD, *kinds],
-                                           stdout=subprocess.DEVNULL,
-                                           stderr=subprocess.DEVNULL))
-
-
-def _distributed(config) -> bool:
-    """pytest-xdist runs this session's tests in worker processes (``-n``)."""
-    return bool(getattr(config.option, "numprocesses", None)) and config.pluginmanager.has_plugin(
-        "dsession")
-
-
-def _wait_for_compilers(session) -> None:
-    """Wait for the compiling children, saying so; a child that failed or hung leaves the
-    compiling to :func:`compiled_kernels`."""
-    if not _COMPILING:
+    kinds = [kind for kind, c in zip(_KINDS, _configs(), strict=True) if needs_compiling(c)]
+    if not kinds:
         return
-    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    import fcntl
+    import tempfile
+
+    handle, lock = tempfile.mkstemp(prefix="skelfuse-test-compile-", suffix=".lock")
+    fcntl.flock(handle, fcntl.LOCK_EX)  # taken before the child starts; the child keeps it
+    _STARTED.append(time.monotonic())
+    _COMPILING.append(subprocess.Popen([sys.executable, "-c", _CHILD, *kinds],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                       pass_fds=(handle,)))
+    os.close(handle)  # the lock lives on in the child's copy until it exits
+    os.environ[_LOCK_VARIABLE] = lock
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
-        reporter.write_line("compiling the fusion kernels for the session (numba's cache "
-                            "lacks them) ...")
+        reporter.write_line("compiling the fusion kernels in the background (numba's cache "
+                            "lacks them); the tests that never fuse run meanwhile")
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """The tests of modules that never fuse first (a stable sort: same order in every
+    worker), so they run while the kernels compile."""
+    items.sort(key=lambda item: getattr(item.module, "USES_KERNELS", True))
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
     for child in _COMPILING:
-        try:
-            child.wait(timeout=1800)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
-    if reporter is not None:
-        reporter.write_line(f"compiled the fusion kernels in "
-                            f"{time.monotonic() - _STARTED[0]:.0f} s")
-    _COMPILING.clear()
-
-
-def pytest_sessionstart(session) -> None:
-    """With pytest-xdist, wait here, before the workers start (each would otherwise compile
-    what the children are compiling)."""
-    if _distributed(session.config):
-        _wait_for_compilers(session)
-
-
-def pytest_collection_finish(session) -> None:
-    """Without pytest-xdist, wait once the tests are collected, before the first runs, so
-    that compiling overlaps collection, no test's duration holds the compile time and no
-    subprocess a test starts races an unfinished cache."""
-    _wait_for_compilers(session)
+        child.wait()
+        terminalreporter.write_line(
+            f"the fusion kernels compiled in the background (exit status {child.returncode})")
 
 
 def pytest_unconfigure(config) -> None:
@@ -118,20 +108,40 @@ def pytest_unconfigure(config) -> None:
         if child.poll() is None:
             child.kill()
             child.wait()
+    lock = os.environ.pop(_LOCK_VARIABLE, None)
+    if lock and not hasattr(config, "workerinput"):
+        with contextlib.suppress(OSError):
+            os.remove(lock)
 
 
-@pytest.fixture(scope="session", autouse=True)
-def compiled_kernels() -> None:
-    """The Kalman and particle kernels in this process before the first test (loaded from
-    numba's cache the children filled; compiled here if a child failed), so the suite
-    compiles once. A kernel that does not compile is a warning here, and the failure of
-    every test that fuses, not of the tests that do not."""
+def _kernels_ready() -> None:
+    """Wait for the compiling child (its lock), then load the Kalman and particle kernels
+    into this process from numba's cache (compiled here if the child failed). A kernel that
+    does not compile is a warning here, and the failure of every test that fuses."""
+    if _ready:
+        return
+    _ready.append(True)
+    lock = os.environ.get(_LOCK_VARIABLE)
+    if lock and os.path.exists(lock):
+        import fcntl
+
+        with open(lock) as file:
+            fcntl.flock(file, fcntl.LOCK_EX)  # granted once the child has exited
     from skelfuse.fusion.warmup import warm_up
 
     try:
         warm_up(*_configs())
     except Exception as error:  # tests that do not fuse still run
         warnings.warn(f"warming up the fusion kernels failed: {error!r}", stacklevel=1)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_kernels(request) -> None:
+    """The kernels in this process before the first test of a module that may fuse (every
+    module but those that say ``USES_KERNELS = False``), so no test's duration holds the
+    compile time and no subprocess a test starts races an unfinished cache."""
+    if getattr(request.module, "USES_KERNELS", True):
+        _kernels_ready()
 
 
 def assert_input_error(read, path: Path, *patterns: str, frame: int | None = None,

@@ -15,6 +15,9 @@ from skelfuse.errors import InputError
 from skelfuse.io import azure_csv, azure_json, detect_format, read_file
 from skelfuse.model.skeletons import AZURE_KINECT
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 AZURE = DATA / "azure_kinect_dual"
 

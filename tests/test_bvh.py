@@ -21,6 +21,9 @@ from skelfuse.sim.bvh import (
     write_bvh,
 )
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 #: A small valid file: two chains, End Sites, mixed channel orders and subsets (13 channels).
 SMALL = """\
 HIERARCHY

@@ -9,6 +9,9 @@ from skelfuse.errors import InputError
 from skelfuse.sim.chain import chain_motion
 from skelfuse.sim.retarget import load_motion
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 
 def test_a_chain_fills_the_time_without_teleporting_or_leaving_the_area():
     motion = chain_motion(["sample"], 30.0, seed=0)

@@ -15,6 +15,9 @@ import pytest
 
 from skelfuse.fusion.kernel import cache
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 SRC = Path(__file__).resolve().parents[1] / "src" / "skelfuse"
 
 HELPER = "from numba import njit\n\n\n@njit(cache=True)\ndef helper(x):\n    return x + {}\n"

@@ -12,6 +12,9 @@ from skelfuse.io.csv import read_csv, write_camera_csv
 from skelfuse.io.fused_csv import write_fused_csv
 from skelfuse.model.recording import Recording
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 HEADER = "frame,time,body,joint,x,y,z,camera,state"
 
 

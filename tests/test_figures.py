@@ -25,6 +25,9 @@ from skelfuse.model.recording import PoseSequence
 from skelfuse.model.skeletons import KINECT_V1, KINECT_V2, joint_mapping
 from skelfuse.sim.procedural import animate_skeleton
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 RATE = 30.0
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: (height, width, RGBA) of every figure: 1200 × 700 px at 100 dpi.

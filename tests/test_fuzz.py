@@ -46,6 +46,9 @@ from skelfuse.io.ntu import read_ntu
 from skelfuse.model.recording import CameraStream, Recording, assign_slots
 from skelfuse.model.skeletons import AZURE_KINECT, KINECT_V1, KINECT_V2
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 #: ``read_file`` with no range limit: these tests are of the readers, which read any finite
 #: value exactly; the range a command holds joints to is tested in test_safety.py.
 read_unlimited = functools.partial(read_file, max_range=np.inf)

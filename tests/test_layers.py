@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 SRC = Path(__file__).resolve().parents[1] / "src" / "skelfuse"
 
 #: Layer of each sub-package; a module may import its own package and any lower layer.

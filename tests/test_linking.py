@@ -17,6 +17,9 @@ import pytest
 
 from skelfuse.fusion.kernel import linking
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 TREE = textwrap.dedent("""
     import numpy as np
     from numba import njit

@@ -15,6 +15,9 @@ from skelfuse.io.native import read_native, write_native
 from skelfuse.model.calibration import Calibration, CameraCalibration
 from skelfuse.model.recording import PoseSequence, Recording
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 
 def _recording() -> Recording:
     a = make_stream("a", n_frames=9, n_bodies=2, seed=4)

@@ -10,6 +10,9 @@ from skelfuse.errors import InputError
 from skelfuse.io import detect_format, read_file
 from skelfuse.io.ntu import read_ntu, write_ntu
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 # Frames and bodies per frame, counted from the files themselves.
 NTU_FILES = {
     "S001C001P001R001A001": (103, 1),

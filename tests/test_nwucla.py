@@ -14,6 +14,9 @@ from conftest import assert_input_error
 from skelfuse.io import detect_format, nwucla, read_file
 from skelfuse.model.skeletons import KINECT_V1
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 NW_UCLA = DATA / "nw_ucla"
 

@@ -13,6 +13,9 @@ from skelfuse.io.native import read_native
 from skelfuse.model.recording import Recording
 from skelfuse.model.skeletons import get_skeleton
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 
 def _position_files() -> list[str]:
     if not SHARED_DATA.exists():

@@ -31,6 +31,9 @@ from skelfuse.io.atomic import atomic_write_text
 from skelfuse.model.recording import CameraStream, Recording
 from skelfuse.model.skeletons import AZURE_KINECT, KINECT_V1, get_skeleton
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 BUILT_IN = ["native", "ntu", "azure-json", "nw-ucla", "azure-csv", "csv"]
 
 

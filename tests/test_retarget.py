@@ -20,6 +20,9 @@ from skelfuse.sim.bvh import forward_kinematics, parse_bvh, read_bvh
 from skelfuse.sim.retarget import MotionClip, load_motion, retarget, shipped_clips
 from skelfuse.sim.roles import find_roles, name_role
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 SKELETONS = ("kinect_v2", "kinect_v1", "azure_kinect")
 
 # ----------------------------------------------------------------------------------------

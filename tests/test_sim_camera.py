@@ -11,6 +11,9 @@ from skelfuse.sim.procedural import animate_skeleton
 from skelfuse.sim.rigs import make_rig
 from skelfuse.sim.sensors import get_sensor
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 
 def _actor(frames: int = 120, turn: float = 0.0):
     times = np.arange(frames) / 30.0

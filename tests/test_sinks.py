@@ -31,6 +31,9 @@ from skelfuse.sinks import (
     unregister_sink,
 )
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 SKELETON = get_skeleton("kinect_v2")
 
 

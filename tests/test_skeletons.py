@@ -17,6 +17,9 @@ from skelfuse.model.skeletons import (
     skeleton_for_joint_names,
 )
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 ALL = list(SKELETONS.values())
 
 

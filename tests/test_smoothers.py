@@ -29,6 +29,9 @@ from skelfuse.fusion.smoothers import (
 from skelfuse.model.recording import PoseSequence
 from skelfuse.model.skeletons import KINECT_V2
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 RATE = 30.0
 NOISE_M = 0.01
 

@@ -8,6 +8,9 @@ from conftest import make_stream
 from skelfuse.evaluation.summary import describe_camera, sync_report
 from skelfuse.model.recording import Recording
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 
 def _pair(shift_b: float, rate_b: float = 30.0, frames_b: int = 60) -> dict:
     a = make_stream("a", n_frames=60)

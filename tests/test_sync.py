@@ -9,6 +9,9 @@ from hypothesis import strategies as st
 
 from skelfuse.sync.match import NO_FRAME, match_frames, median_period, take_frames
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 RATE = 30.0
 
 

@@ -18,6 +18,9 @@ from skelfuse.sync.grid import grid_period, tick_count, tick_grid
 from skelfuse.sync.match import default_tolerance
 from skelfuse.sync.synchroniser import Synchroniser
 
+#: Never fuses (not even in a subprocess): runs while the suite compiles the kernels.
+USES_KERNELS = False
+
 RATE = 30.0
 PERIOD = 1 / RATE
 
