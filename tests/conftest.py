@@ -7,7 +7,6 @@ import contextlib
 import os
 import subprocess
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -42,14 +41,15 @@ def shared_data() -> Path:
 # compiles; the first test that fuses, in this process or in any pytest-xdist worker, waits
 # on that lock and then loads the kernels from the cache. So the suite compiles once.
 
-#: The child compiling the kernels (see pytest_configure), and when it started.
+#: The child compiling the kernels (see pytest_configure).
 _COMPILING: list[subprocess.Popen] = []
-_STARTED: list[float] = []
 #: The filter kinds whose kernels the session warms up.
 _KINDS = ("kalman", "particle")
-_CHILD = ("import sys; from skelfuse.fusion.config import FusionConfig; "
+_CHILD = ("import sys, time; begin = time.monotonic(); "
+          "from skelfuse.fusion.config import FusionConfig; "
           "from skelfuse.fusion.warmup import warm_up; "
-          "warm_up(*(FusionConfig().with_changes(filter={'kind': k}) for k in sys.argv[1:]))")
+          "warm_up(*(FusionConfig().with_changes(filter={'kind': k}) for k in sys.argv[1:])); "
+          "print(f'{time.monotonic() - begin:.0f}')")
 #: The environment variable naming the lock file the compiling child holds (workers
 #: inherit it from the controller).
 _LOCK_VARIABLE = "SKELFUSE_TEST_COMPILE_LOCK"
@@ -78,16 +78,18 @@ def pytest_configure(config) -> None:
 
     handle, lock = tempfile.mkstemp(prefix="skelfuse-test-compile-", suffix=".lock")
     fcntl.flock(handle, fcntl.LOCK_EX)  # taken before the child starts; the child keeps it
-    _STARTED.append(time.monotonic())
     _COMPILING.append(subprocess.Popen([sys.executable, "-c", _CHILD, *kinds],
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                       pass_fds=(handle,)))
+                                       stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                       text=True, pass_fds=(handle,)))
     os.close(handle)  # the lock lives on in the child's copy until it exits
     os.environ[_LOCK_VARIABLE] = lock
-    reporter = config.pluginmanager.get_plugin("terminalreporter")
-    if reporter is not None:
-        reporter.write_line("compiling the fusion kernels in the background (numba's cache "
-                            "lacks them); the tests that never fuse run meanwhile")
+
+
+def pytest_report_header(config) -> list[str]:
+    if not _COMPILING:
+        return []
+    return ["compiling the fusion kernels in the background (numba's cache lacks them); the "
+            "tests that never fuse run meanwhile"]
 
 
 def pytest_collection_modifyitems(session, config, items) -> None:
@@ -98,9 +100,10 @@ def pytest_collection_modifyitems(session, config, items) -> None:
 
 def pytest_terminal_summary(terminalreporter) -> None:
     for child in _COMPILING:
-        child.wait()
-        terminalreporter.write_line(
-            f"the fusion kernels compiled in the background (exit status {child.returncode})")
+        seconds, _ = child.communicate()
+        said = (f"in {seconds.strip()} s" if child.returncode == 0 else
+                f"with exit status {child.returncode}: compiled where needed instead")
+        terminalreporter.write_line(f"the fusion kernels compiled in the background {said}")
 
 
 def pytest_unconfigure(config) -> None:

@@ -5,9 +5,11 @@ in the finalised libraries of its callees, optimises the whole linked module aga
 all of it into machine code (``numba/core/codegen.py``: ``CPUCodeLibrary.finalize``). A
 function compiled only to be called from other compiled code never needs machine code of
 its own, yet gets it, and every level above it optimises and translates it again. The tick
-loop is five calls deep: measured on this project's machine (2026-12-17), 24 s of the Kalman
-kernel's 50 s compile went to optimising and translating the same helpers level after
-level.
+loop is five calls deep: profiled on this project's machine (2026-12-17), 22 s of the Kalman
+kernel's 50 s compile went to LLVM, most of it optimising and translating the same helpers
+level after level. With deferral the compile took 34–47 s of CPU against 40–61 s without,
+in alternated runs (``benchmarks/bench_compile.py``); the rest is numba typing and lowering
+the kernel's Python, which this does not touch.
 
 :func:`install` changes that for skelfuse's own compiled functions. While numba compiles one
 of them (and everything it calls), a library that is finalised only *links* its callees;
