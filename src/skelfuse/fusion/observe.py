@@ -118,14 +118,16 @@ def observations(
         if name in mirror:
             p, s = p[..., skeleton.mirror, :], s[..., skeleton.mirror]
         b = p.shape[1]
-        positions[:, c, :b] = p @ pose[:3, :3].T + pose[:3, 3]
+        # one (N, 3) @ (3, 3) product: as (..., J, 3) @ (3, 3) numpy loops over tiny ones
+        world = np.ascontiguousarray(p).reshape(-1, 3) @ pose[:3, :3].T
+        positions[:, c, :b] = world.reshape(p.shape) + pose[:3, 3]
         states[:, c, :b] = s
         ids[:, c, :b] = raw.body_ids[c]
         depth[:, c, :b] = p[..., 2]
     absent = ~np.isfinite(positions).all(axis=-1) | (ids[..., None] < 0)
     absent |= _glitches(positions, states > 0, config.observation.body_radius, skeleton)
-    states[absent] = 0
-    positions[absent] = np.nan
+    np.putmask(states, absent, 0)
+    np.copyto(positions, np.nan, where=absent[..., None])
     seen = states > 0
     count = seen.sum(axis=-1)
     scores = np.where(count > 0, (states == STATE_TRACKED).sum(axis=-1) / joints, 0.0)
