@@ -1,8 +1,9 @@
 """The fusion kernel's per-joint stages one by one, each against its written-out model:
-Kalman predict and update (thesis §2.4.2, §2.6.1), the combination rules (§3.2.5), gating,
-bone constraints and their learned lengths, per-camera offsets, facing from the labels, and
-impossible joints. The whole tick loop is held by the fusion tests; these show each stage
-does what its docstring says, so a change to one is caught where it is made."""
+Kalman predict and update (thesis §2.4.2, §2.6.1), each camera's report and its noise, the
+reports a rule counts and the combination rules (§3.2.5), gating, bone constraints and their
+learned lengths, per-camera offsets, facing from the labels, and impossible joints. The
+whole tick loop is held by the fusion tests; these show each stage does what its docstring
+says, so a change to one is caught where it is made."""
 
 from __future__ import annotations
 
@@ -10,7 +11,16 @@ import numpy as np
 import pytest
 
 from skelfuse.fusion.config import FusionConfig
-from skelfuse.fusion.kernel import bones, combine, facing, gate, glitches, kalman, offsets
+from skelfuse.fusion.kernel import (
+    bones,
+    combine,
+    facing,
+    gate,
+    glitches,
+    kalman,
+    offsets,
+    reports,
+)
 from skelfuse.fusion.state import kernel_params
 
 RNG = np.random.default_rng(12)
@@ -275,3 +285,97 @@ def test_a_joint_beyond_a_body_s_reach_from_its_torso_is_far_and_others_are_not(
     want = np.zeros((2, 6), bool)
     want[0, 5] = want[1, 4] = True
     np.testing.assert_array_equal(out, want)
+
+
+# --- each camera's report, and the reports a rule counts -------------------------------------
+
+def _camera_reports(flags=None, facing=(0.0, 0.0, False), states=None):
+    """Joint 1 of one person seen by two cameras at (0, 0, 0) and (4, 0, 0), the person at
+    (2, 0, 3); joint 1's mirror image is joint 2 (pair 0), the root is joint 0."""
+    config = FusionConfig().with_changes(observation={"angle_gain": 1.0, "ray_factor": 3.0})
+    params = kernel_params(config)
+    cameras = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]])
+    positions = np.zeros((2, 1, 3, 3))
+    positions[:, 0, 0] = [2.0, 0.0, 3.0]
+    positions[:, 0, 1] = [2.1, 0.0, 3.0]
+    positions[:, 0, 2] = [1.9, 0.0, 3.0]
+    states = np.full((2, 1, 3), 2, np.uint8) if states is None else states
+    sigmas = np.full((2, 1, 3), 0.01)
+    offset = np.zeros((2, 3, 3))
+    offset[0, 1] = [0.01, 0.0, 0.0]  # camera 0 reads joint 1 a centimetre off
+    x = np.zeros((3, 6))
+    x[0, :3] = [2.0, 0.0, 3.0]
+    flags = np.zeros((2, 1), bool) if flags is None else flags
+    used, tracked = np.zeros(2, bool), np.zeros(2, bool)
+    source = np.zeros(2, np.int64)
+    z_raw, z_cam, r_cam = np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3, 3))
+    any_tracked = reports.camera_reports(1, 0, 2, 0, states, positions, sigmas, cameras,
+                                         np.zeros(2, np.int64), flags, offset, x, params,
+                                         facing, used, source, tracked, z_raw, z_cam, r_cam)
+    return any_tracked, used, source, tracked, z_raw, z_cam, r_cam, positions, cameras
+
+
+def test_a_camera_s_report_has_its_offset_taken_out_and_its_noise_long_along_the_ray():
+    any_tracked, used, source, tracked, z_raw, z_cam, r_cam, positions, cameras = \
+        _camera_reports()
+    assert any_tracked and used.all() and tracked.all() and (source == 1).all()
+    np.testing.assert_array_equal(z_raw, positions[:, 0, 1])
+    np.testing.assert_allclose(z_cam[0], z_raw[0] - [0.01, 0.0, 0.0])
+    np.testing.assert_array_equal(z_cam[1], z_raw[1])
+    for c in range(2):
+        ray = (z_raw[c] - cameras[c]) / np.linalg.norm(z_raw[c] - cameras[c])
+        values, vectors = np.linalg.eigh(r_cam[c])
+        np.testing.assert_allclose(values, [1e-4, 1e-4, 9e-4], rtol=1e-9)  # σ, σ, 3σ
+        assert abs(vectors[:, 2] @ ray) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_a_swapped_pair_reports_the_mirror_joint_and_a_camera_behind_is_trusted_less():
+    flags = np.array([[True], [False]])
+    _, _, source, _, z_raw, _, _, positions, _ = _camera_reports(flags=flags)
+    assert list(source) == [2, 1]
+    np.testing.assert_array_equal(z_raw[0], positions[0, 0, 2])
+    # facing camera 0 (at the origin, towards -x -z from the person): camera 1 sees more of
+    # the back, so its σ across the ray grows by angle_gain · (1 - cosine) / 2
+    to_0 = np.array([-2.0, -3.0]) / np.hypot(2.0, 3.0)
+    *_, r_cam, _, _ = _camera_reports(facing=(to_0[0], to_0[1], True))
+    across = [np.linalg.eigvalsh(r_cam[c])[0] for c in range(2)]
+    to_1 = np.array([2.0, -3.0]) / np.hypot(2.0, 3.0)
+    grow = [1.0, 1.0 + (1.0 - to_0 @ to_1) / 2.0]
+    np.testing.assert_allclose(np.sqrt(across), 0.01 * np.array(grow), rtol=1e-9)
+
+
+def test_an_absent_joint_is_no_report_and_inferred_ones_are_not_tracked():
+    states = np.full((2, 1, 3), 2, np.uint8)
+    states[0, 0, 1], states[1, 0, 1] = 0, 1
+    any_tracked, used, _, tracked, *_ = _camera_reports(states=states)
+    assert not any_tracked and list(used) == [False, True] and list(tracked) == [False, False]
+
+
+def _choose(rule: str, joint_states, scores, side=0, best=(-1, -1, -1), soft=False):
+    params = kernel_params(FusionConfig().with_changes(rule={"rule": rule,
+                                                             "soft_inferred": soft}))
+    cameras = len(joint_states)
+    states = np.array(joint_states, np.uint8).reshape(cameras, 1, 1)
+    used = states[:, 0, 0] > 0
+    count = reports.choose_reports(side, states, np.array(scores, float).reshape(cameras, 1),
+                                   np.zeros(cameras, np.int64), params, bool((states == 2).any()),
+                                   best, used, np.zeros(cameras, np.int64))
+    return count, list(used)
+
+
+def test_tracked_reports_outrank_inferred_ones_and_without_any_the_best_camera_s_counts():
+    assert _choose("covariance", [2, 1, 2], [0.5, 0.9, 0.4]) == (2, [True, False, True])
+    assert _choose("covariance", [2, 1, 2], [0.5, 0.9, 0.4], soft=True) == (3, [True] * 3)
+    assert _choose("average", [1, 1, 0], [0.3, 0.8, 1.0]) == (1, [False, True, False])
+
+
+def test_the_best_camera_rules_keep_one_camera_per_person_or_per_side():
+    tracked = [2, 2, 2]
+    scores = [0.5, 0.9, 0.7]
+    assert _choose("best-camera", tracked, scores, best=(2, 0, 1)) == (1, [False, False, True])
+    assert _choose("extended-best-camera", tracked, scores, side=1, best=(2, 0, 1))[1] == \
+        [True, False, False]  # a left joint: the best camera for the left side
+    assert _choose("extended-best-camera", tracked, scores, side=2, best=(2, 0, 1))[1] == \
+        [False, True, False]
+    # the chosen camera does not report the joint: the best-scored one that does
+    assert _choose("best-camera", [2, 2, 0], scores, best=(2, 0, 1)) == (1, [False, True, False])
