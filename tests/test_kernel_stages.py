@@ -379,3 +379,30 @@ def test_the_best_camera_rules_keep_one_camera_per_person_or_per_side():
         [False, True, False]
     # the chosen camera does not report the joint: the best-scored one that does
     assert _choose("best-camera", [2, 2, 0], scores, best=(2, 0, 1)) == (1, [False, True, False])
+
+
+# --- borrowed arrays -------------------------------------------------------------------------
+
+def test_borrowed_arrays_are_the_caller_s_arrays_in_nested_tuples_and_views():
+    from collections import namedtuple
+
+    from numba import njit
+
+    from skelfuse.fusion.kernel.borrow import borrowed
+
+    Inner = namedtuple("Inner", "values scale")
+    Outer = namedtuple("Outer", "inner flags nothing")
+
+    @njit
+    def fill(outer):
+        outer = borrowed(outer)
+        row = outer.inner.values[1]  # a view of a borrowed array
+        for i in range(row.shape[0]):
+            row[i] = outer.inner.scale * i
+        outer.flags[:] = True
+        return outer.inner.values.sum(), outer.nothing is None
+
+    values, flags = np.zeros((2, 4)), np.zeros(3, bool)
+    total, none = fill(Outer(Inner(values, 2.0), flags, None))
+    np.testing.assert_array_equal(values, [[0, 0, 0, 0], [0, 2, 4, 6]])
+    assert flags.all() and total == 12.0 and none

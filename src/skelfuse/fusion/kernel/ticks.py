@@ -32,6 +32,7 @@ from numba import njit
 
 from ..particles import advance_person, follow_moves, swap_clouds
 from .associate import associate
+from .borrow import borrowed
 from .combine import combine
 from .constrain import constrain_person
 from .copies import copy_joint_states
@@ -174,7 +175,7 @@ def _advance_clouds(p, tracks, topology, params, clouds, work, stage):
     """The particle filter's part of a person's tick: ``stage`` 0, after the joints, weighs
     and moves the clouds; ``stage`` 1, after the constraints, moves them by what the
     constraints moved (and mirrors them with a mirrored estimate, ``stage`` 2)."""
-    cloud = work.cloud
+    cloud, clouds = work.cloud, borrowed(clouds)
     if stage == 0:
         advance_person(clouds.parts[p], clouds.logw[p], clouds.states[p], clouds.shift[p],
                        clouds.uniform[p], clouds.tally[p], cloud.mode, cloud.z, cloud.info,
@@ -203,8 +204,16 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
     ``bones``, ``lag``, ``clouds``) is updated in place; ``clouds`` is None unless the
     particle filter runs, and only this function (and the particle code) sees it, so the
     particle filter's entry compiles little beyond the Kalman one. ``work`` is scratch
-    (:class:`~.types.Work`)."""
-    tick = work.tick
+    (:class:`~.types.Work`).
+
+    Every array given is borrowed for the call (:mod:`~.borrow`): the caller owns them all,
+    so the loop counts no references to them."""
+    obs, topology, tracks, people = borrowed(obs), borrowed(topology), borrowed(tracks), \
+        borrowed(people)
+    labels, bones, lag, outputs = borrowed(labels), borrowed(bones), borrowed(lag), \
+        borrowed(outputs)
+    work = borrowed(work)  # clouds: borrowed in _advance_clouds (numba prunes on "is None"
+    tick = work.tick  # only for an argument as given)
     for k in range(obs.tick_times.shape[0]):
         t = obs.tick_times[k]
         predict_people(k, t, tracks, people, topology, params, outputs, tick)
