@@ -6,12 +6,19 @@ Online: ``Fuser.step`` on every tick of simulated four- and eight-camera recordi
 joints), median and 95th percentile. Offline: ``Fuser.run`` over three cameras, frames per
 second, the recording repeated to about a minute so fixed costs do not dominate. The numba
 kernel's one-time compile (cached on disk after the first run) is reported separately.
+
+``--relative``: the offline run is also timed against a fixed compiled loop run right after
+each pass, and the median ratio printed. On a machine whose speed drifts (this project's
+varies by 1.5× within the hour) the ratio compares two versions of the kernel where
+frames per second cannot: run it for each, and compare the ratios.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
+import statistics
 import time
 
 import numpy as np
@@ -53,7 +60,39 @@ def _step_times(fuser: Fuser, recording: Recording) -> np.ndarray:
     return np.array(times) * 1000
 
 
+def _reference_loop(values: np.ndarray, rounds: int) -> float:
+    """A fixed scalar workload, compiled: the yardstick of ``--relative``."""
+    total = 0.0
+    for k in range(rounds):
+        for i in range(values.shape[0]):
+            total += values[i] * values[(i * 7 + k) % values.shape[0]]
+    return total
+
+
+def _relative(fuser: Fuser, recording: Recording) -> float:
+    """Median over 25 passes of (offline run time) / (reference loop time)."""
+    from numba import njit
+
+    loop = njit(_reference_loop)
+    values = np.random.default_rng(0).random(4096)
+    loop(values, 1)
+    ratios = []
+    for _ in range(25):
+        fuser.reset()
+        begin = time.perf_counter()
+        fuser.run(recording)
+        run = time.perf_counter() - begin
+        begin = time.perf_counter()
+        loop(values, 30)
+        ratios.append(run / (time.perf_counter() - begin))
+    return statistics.median(ratios)
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--relative", action="store_true",
+                        help="also time the offline run against a fixed compiled loop")
+    args = parser.parse_args()
     print(f"skelfuse fusion benchmark — {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}")
     warm = warm_up()
@@ -83,6 +122,9 @@ def main() -> None:
     frames = result.timestamps.size
     print(f"  offline run, 3 cameras × 25 joints, {frames} frames: {frames / best:,.0f} "
           f"frames/s ({1e6 * best / frames:.0f} µs per frame)")
+    if args.relative:
+        print(f"  offline run against the reference loop: {_relative(fuser, three):.0f}× "
+              "(median of 25; compare between versions, lower is faster)")
 
 
 if __name__ == "__main__":
