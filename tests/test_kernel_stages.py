@@ -406,3 +406,40 @@ def test_borrowed_arrays_are_the_caller_s_arrays_in_nested_tuples_and_views():
     total, none = fill(Outer(Inner(values, 2.0), flags, None))
     np.testing.assert_array_equal(values, [[0, 0, 0, 0], [0, 2, 4, 6]])
     assert flags.all() and total == 12.0 and none
+
+
+# --- left/right labels ------------------------------------------------------------------------
+
+def test_a_camera_whose_labels_stay_crossed_against_the_estimate_is_flagged_after_hysteresis():
+    from skelfuse.fusion.kernel import labels
+
+    joints = 10
+    pair_of = np.array([[0, 1], [2, 3]], np.int64)  # the hips, the shoulders
+    pair_index = np.full(joints, -1, np.int64)
+    pair_index[:4] = [0, 0, 1, 1]
+    x = np.zeros((joints, 6))
+    x[:4, :3] = [[-0.15, 1.0, 3.0], [0.15, 1.0, 3.0], [-0.2, 1.5, 3.0], [0.2, 1.5, 3.0]]
+    init = np.ones(joints, bool)
+    obs = np.stack([x[:, :3], x[:, :3]])[:, None].copy()  # (C=2, B=1, J, 3)
+    obs[1, 0, [0, 1, 2, 3]] = obs[1, 0, [1, 0, 3, 2]]  # camera 1 reports left as right
+    obs += RNG.normal(scale=0.005, size=obs.shape)
+    states = np.full((2, 1, joints), 2, np.uint8)
+    scores, body_of = np.ones((2, 1)), np.zeros(2, np.int64)
+    flags, pending = np.zeros((2, 2), bool), np.zeros((2, 2), np.int64)
+    offset = np.ones((2, joints, 3))
+
+    def tick():
+        labels.relabel(obs, states, scores, body_of, flags, pending, offset, x, init, 0,
+                       PAIRS4, pair_of, pair_index, 0.05, 3)
+
+    for frame in (1, 2):  # crossed, but not yet for long enough
+        tick()
+        assert not flags.any() and pending[1, 0] == frame and pending[0, 0] == 0
+    tick()
+    np.testing.assert_array_equal(flags, [[False, False], [True, True]])  # all pairs at once
+    assert pending[1, 0] == 0
+    assert not offset[1, :4].any() and (offset[1, 4:] == 1).all()  # its paired offsets go
+    assert (offset[0] == 1).all()
+    for _ in range(5):  # now it agrees with the estimate: it stays flagged
+        tick()
+    np.testing.assert_array_equal(flags, [[False, False], [True, True]])
