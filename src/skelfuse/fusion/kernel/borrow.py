@@ -40,6 +40,10 @@ def _borrow(context, builder, typ, value):
             item = builder.extract_value(value, i)
             out = builder.insert_value(out, _borrow(context, builder, member, item), i)
         return out
+    # anything else is returned as a new reference, as numba expects of an intrinsic
+    # (scalars and None hold none; a list or a dict would)
+    if context.enable_nrt:
+        context.nrt.incref(builder, typ, value)
     return value
 
 
