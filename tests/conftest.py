@@ -4,6 +4,7 @@ kernels compiled once for the whole session."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import subprocess
 import sys
@@ -53,7 +54,6 @@ _CHILD = ("import sys, time; begin = time.monotonic(); "
 #: The environment variable naming the lock file the compiling child holds (workers
 #: inherit it from the controller).
 _LOCK_VARIABLE = "SKELFUSE_TEST_COMPILE_LOCK"
-_ready: list[bool] = []
 
 
 def _configs():
@@ -117,13 +117,11 @@ def pytest_unconfigure(config) -> None:
             os.remove(lock)
 
 
+@functools.cache
 def _kernels_ready() -> None:
     """Wait for the compiling child (its lock), then load the Kalman and particle kernels
     into this process from numba's cache (compiled here if the child failed). A kernel that
     does not compile is a warning here, and the failure of every test that fuses."""
-    if _ready:
-        return
-    _ready.append(True)
     lock = os.environ.get(_LOCK_VARIABLE)
     if lock and os.path.exists(lock):
         import fcntl

@@ -13,6 +13,7 @@ compiled into them) appear in this module only, in :func:`entry_points`.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 import time
 from contextlib import AbstractContextManager, nullcontext
@@ -54,13 +55,17 @@ def entry_points(config: FusionConfig) -> tuple:
     return (kernel.fuse_ticks, glitches.far_joints)
 
 
+#: The position of ``clouds`` among ``fuse_ticks``' arguments.
+_CLOUDS = list(inspect.signature(kernel.fuse_ticks).parameters).index("clouds")
+
+
 def _signature_wanted(dispatcher, config: FusionConfig, signature) -> bool:
     """Whether a compiled ``signature`` of ``dispatcher`` is the one ``config`` runs: the
     tick loop has one for the Kalman filter (no clouds) and one for the particle filter."""
     if dispatcher is not kernel.fuse_ticks:
         return True
     try:
-        particle = str(signature[9]).startswith("Clouds")  # fuse_ticks(..., clouds, work)
+        particle = str(signature[_CLOUDS]).startswith("Clouds")
     except (IndexError, TypeError):
         return True
     return particle == (config.filter.kind == "particle")

@@ -297,16 +297,11 @@ def lock_saves() -> bool:
         folder = getattr(self, "_cache_path", None)
         if not module.startswith("skelfuse.") or folder is None:
             return save(self, sig, data)
-        try:
-            os.makedirs(folder, exist_ok=True)
-            lock = _locked(Path(folder, SAVE_LOCK))
-            lock.__enter__()
-        except OSError:  # numba cannot save there either; it says so itself
+        with contextlib.ExitStack() as held:
+            with contextlib.suppress(OSError):  # then numba cannot save there either
+                os.makedirs(folder, exist_ok=True)
+                held.enter_context(_locked(Path(folder, SAVE_LOCK)))
             return save(self, sig, data)
-        try:
-            return save(self, sig, data)
-        finally:
-            lock.__exit__(None, None, None)
 
     Cache.save_overload = save_overload_locked
     _saves_locked = True

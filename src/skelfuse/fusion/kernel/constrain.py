@@ -39,7 +39,7 @@ def constrain_person(p, tracks, people, bones, topology, params, tick, cloud):
     receives how far the constraints moved each joint (the particle clouds follow)."""
     x = tracks.x
     frames = people.frames
-    before, moved = cloud.before, cloud.moved
+    moved = cloud.moved
     _forget_far_joints(p, tracks, topology, params, cloud)
     moved[:, :] = 0.0
     if not params.constrain:
@@ -49,11 +49,11 @@ def constrain_person(p, tracks, people, bones, topology, params, tick, cloud):
                        bones.below_median[p], bones.learned[p], tick.measured[p],
                        tick.tracked_now[p], topology.bones, frames[p],
                        params.min_samples, params.update_every)
-    for j in range(x.shape[1]):
+    for j in range(x.shape[1]):  # the positions before, then what the constraints changed
         for a in range(3):
-            before[j, a] = x[p, j, a]
+            moved[j, a] = x[p, j, a]
     constrain_bones(x[p], tracks.pc[p], tracks.init[p], bones.learned[p], topology.bones,
                     params.tolerance, params.stiffness, params.sweeps)
     for j in range(x.shape[1]):
         for a in range(3):
-            moved[j, a] = x[p, j, a] - before[j, a]
+            moved[j, a] = x[p, j, a] - moved[j, a]

@@ -31,7 +31,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +50,6 @@ class Stats:
 
     deferred: int = 0
     completed: int = 0
-    names: list[str] = field(default_factory=list, repr=False)
 
 
 _stats = Stats()
@@ -133,7 +132,6 @@ def install() -> bool:
             del self._optimize_final_module, self._finalize_final_module
         setattr(self, _DEFERRED, True)
         _stats.deferred += 1
-        _stats.names.append(self.name)
 
     def get_pointer_deferring(self, name):
         self._ensure_finalized()

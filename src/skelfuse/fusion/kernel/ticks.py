@@ -208,12 +208,11 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
 
     Every array given is borrowed for the call (:mod:`~.borrow`): the caller owns them all,
     so the loop counts no references to them."""
-    obs, topology, tracks, people = borrowed(obs), borrowed(topology), borrowed(tracks), \
-        borrowed(people)
-    labels, bones, lag, outputs = borrowed(labels), borrowed(bones), borrowed(lag), \
-        borrowed(outputs)
-    work = borrowed(work)  # clouds: borrowed in _advance_clouds (numba prunes on "is None"
-    tick = work.tick  # only for an argument as given)
+    # clouds is borrowed in _advance_clouds: numba prunes "clouds is not None" only for
+    # the argument as given
+    obs, topology, tracks, people, labels, bones, lag, outputs, work = borrowed(
+        (obs, topology, tracks, people, labels, bones, lag, outputs, work))
+    tick = work.tick
     for k in range(obs.tick_times.shape[0]):
         t = obs.tick_times[k]
         predict_people(k, t, tracks, people, topology, params, outputs, tick)

@@ -283,7 +283,6 @@ class CloudWork(NamedTuple):
     info: np.ndarray  # (J, 3, 3) its information
     share: np.ndarray  # (J,) re-acquisition: the share of the move taken this tick
     old: np.ndarray  # (J, 6) re-acquisition: the state before the move
-    before: np.ndarray  # (J, 3) positions before the bone constraints
     far: np.ndarray  # (1, J) bool: joints no body reaches
     seen: np.ndarray  # (1, J) bool: joints with an estimate
     moved: np.ndarray  # (J, 3) how far the bone constraints moved each joint
@@ -322,6 +321,6 @@ def work_arrays(people: int, cameras: int, joints: int) -> Work:
         cloud=CloudWork(
             mode=np.zeros(joints, np.int64), z=np.zeros((joints, 3)),
             info=np.zeros((joints, 3, 3)), share=np.ones(joints), old=np.zeros((joints, 6)),
-            before=np.zeros((joints, 3)), far=np.zeros((1, joints), np.bool_),
+            far=np.zeros((1, joints), np.bool_),
             seen=np.zeros((1, joints), np.bool_), moved=np.zeros((joints, 3))),
     )
