@@ -16,6 +16,11 @@ import pytest
 
 from skelfuse.model.recording import CameraStream
 
+#: Every LSL use in the tests (this process, pytest-xdist workers, the nodes and hubs they
+#: start) discovers streams on loopback only: liblsl reads this before its first stream.
+LSL_CONFIG = Path(__file__).resolve().parents[1] / "src" / "skelfuse" / "data" / "lsl-loopback.cfg"
+os.environ["LSLAPICFG"] = str(LSL_CONFIG)
+
 #: ../shared/data beside the project root (CI lays it there, read-only).
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -1,5 +1,5 @@
 """The package's layers: imports only go down (model ← io ← sync ← calibrate, sim ← fusion ←
-evaluation, sinks ← commands), so each stage can be read, tested and reused without the
+evaluation, sinks ← live ← commands), so each stage can be read, tested and reused without the
 ones above it."""
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ LAYERS = {
     "fusion": 5,
     "evaluation": 6,
     "sinks": 6,
-    "commands": 7,
-    "__main__": 8,  # python -m skelfuse: runs the command line
+    "live": 7,
+    "commands": 8,
+    "__main__": 9,  # python -m skelfuse: runs the command line
 }
 ROOT_MODULES = {"errors", "__init__"}
 
