@@ -97,6 +97,118 @@ def _sample_flag(parser: argparse.ArgumentParser, default: float = 120.0) -> Non
                         f"in windows spread over it (default {default:g}; 0: all of it)")
 
 
+def _fusion_flags(parser: argparse.ArgumentParser) -> None:
+    """The filter, rule and --config flags of ``fuse``, which ``live`` shares."""
+    parser.add_argument("--config", metavar="FILE.toml", help="fusion parameters "
+                        "(see skelfuse config --defaults); flags override it")
+    parser.add_argument("--filter", choices=["kalman", "particle", "none", "holt", "one-euro"],
+                        help="the state estimator (holt and one-euro are baselines)")
+    motions = ["constant-velocity", "zero-velocity", "cv", "zv"]
+    parser.add_argument("--motion-model", choices=motions,
+                        help="the filters' motion model (default constant-velocity)")
+    parser.add_argument("--motion", choices=motions, dest="motion_alias",
+                        help="deprecated: the old name of --motion-model")
+    parser.add_argument("--rule", choices=["covariance", "sequential", "average",
+                                           "weighted-average", "best-camera",
+                                           "extended-best-camera"])
+    parser.add_argument("--process-noise", type=_finite, metavar="SCALE",
+                        help="multiply every joint group's process noise (more: less lag)")
+    parser.add_argument("--no-constraints", action="store_true", help="no bone-length constraints")
+    parser.add_argument("--no-outliers", action="store_true", help="no innovation gating")
+    parser.add_argument("--mirror", action="append", metavar="CAM", default=[],
+                        help="swap left and right of camera CAM first (repeatable)")
+    parser.add_argument("--max-people", type=_integer, metavar="N",
+                        help="follow at most N people at once (default 6)")
+    parser.add_argument("--particles", type=_integer, metavar="N",
+                        help="particle filter: particles per joint (default 5000)")
+    parser.add_argument("--resampler", choices=["systematic", "stratified", "residual",
+                                                "multinomial"],
+                        help="particle filter: resampling scheme (default systematic)")
+    parser.add_argument("--estimator", choices=["mean", "mode"],
+                        help="particle filter: weighted mean (default) or histogram mode")
+    parser.add_argument("--grid", type=_finite, metavar="METRES",
+                        help="particle filter: round particle positions to this grid "
+                        "(the thesis's 0.01 or 0.001)")
+    parser.add_argument("--particle-gate", type=_finite, metavar="D2",
+                        help="particle filter: particles further than this squared Mahalanobis "
+                        "distance from the measurement get no weight (thesis 3.2.5; default off)")
+    parser.add_argument("--threads", type=_integer, metavar="N",
+                        help="particle filter: threads (default: every core)")
+    parser.add_argument("--seed", type=_integer, metavar="N",
+                        help="particle filter: random seed (default 0; runs repeat exactly)")
+
+
+def _lsl_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--lsl-config", metavar="FILE", help="liblsl configuration file, or "
+                        "'loopback' for the shipped one that keeps discovery on this machine "
+                        "(default: liblsl's own rules, LSLAPICFG, else the local network)")
+
+
+def _live_parsers(commands) -> None:
+    """``skelfuse node`` and ``skelfuse live`` (INTERFACES.md, "Live")."""
+    node = commands.add_parser(
+        "node", help="publish cameras as live Lab Streaming Layer streams",
+        description="Publish each camera as an LSL MoCap stream: recordings replayed at their "
+        "own pace (INPUT...), a simulated rig (--simulate), or an Azure Kinect or Orbbec Femto "
+        "(--azure). Runs until interrupted, --duration ends, or (replays without --loop) the "
+        "recording ends.")
+    node.add_argument("inputs", nargs="*", metavar="INPUT", help=INPUT_HELP)
+    node.add_argument("--loop", action="store_true", help="replay again and again")
+    node.add_argument("--speed", type=_finite, default=1.0, metavar="X",
+                      help="replay at X times the recorded pace (default 1)")
+    node.add_argument("--simulate", action="store_true",
+                      help="a simulated rig watching a motion clip, looped")
+    node.add_argument("--motion", default="cmu_131_01", metavar="CLIP",
+                      help="--simulate: a BVH file or shipped clip (default cmu_131_01)")
+    node.add_argument("--rig", default="around-4", metavar="RIG",
+                      help="--simulate: the rig (as skelfuse simulate; default around-4)")
+    node.add_argument("--sensor", default="kinect2", choices=["kinect1", "kinect2", "azure"])
+    node.add_argument("--people", type=_whole(1, MAX_SIMULATED_PEOPLE), default=1)
+    node.add_argument("--seed", type=_SEED, default=0, help="--simulate: random seed")
+    node.add_argument("--azure", action="store_true",
+                      help="an Azure Kinect or Orbbec Femto through the Body Tracking SDK "
+                      "(pip install 'skelfuse[azure]')")
+    node.add_argument("--device", type=_whole(0, 63), default=0,
+                      help="--azure: the device index (default 0)")
+    node.add_argument("--duration", type=_finite, metavar="S", help="stop after S seconds")
+    _lsl_flag(node)
+    _reading(node)
+    node.set_defaults(run="node")
+
+    live = commands.add_parser(
+        "live", help="the hub: fuse live camera streams on a deadline",
+        description="Find the MoCap streams on the network, map their clocks, group frames "
+        "on a deadline at the fusion rate, fuse them with every filter and rule fuse has, and "
+        "publish the fused people as the LSL stream 'skelfuse' (plus --csv, --websocket, "
+        "--record). Without --calibration, calibrates from the user walking first.")
+    live.add_argument("--calibration", metavar="CALIB.json")
+    live.add_argument("--calibrate-for", type=_finite, default=60.0, metavar="S",
+                      help="without --calibration: collect S seconds of walking, then "
+                      "calibrate (default 60)")
+    live.add_argument("--save-calibration", metavar="OUT.json",
+                      help="write the live calibration here")
+    live.add_argument("--camera", action="append", default=[], metavar="NAME",
+                      help="use this stream (repeatable; default: every MoCap stream)")
+    live.add_argument("--rate", type=_finite, default=30.0, metavar="HZ",
+                      help="fused ticks per second (default 30)")
+    live.add_argument("--deadline", type=_finite, default=40.0, metavar="MS",
+                      help="fuse a tick this long after its time, whoever is missing "
+                      "(default 40)")
+    live.add_argument("--stall", type=_finite, default=200.0, metavar="MS",
+                      help="a camera silent this long is lost (default 200)")
+    live.add_argument("--duration", type=_finite, metavar="S", help="stop after S seconds")
+    live.add_argument("--record", metavar="OUT.skf",
+                      help="record every camera frame, the calibration and the output")
+    live.add_argument("--csv", metavar="OUT.csv", help="also write the fused CSV")
+    live.add_argument("--websocket", type=_whole(0, 65535), metavar="PORT",
+                      help="serve a WebSocket JSON feed on 127.0.0.1:PORT (0: any free)")
+    live.add_argument("--status-json", action="store_true",
+                      help="print the status as one JSON line a second on stdout")
+    _fusion_flags(live)
+    _lsl_flag(live)
+    live.set_defaults(run="live", smooth=False)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="skelfuse",
@@ -176,45 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     fuse.add_argument("-o", "--output", required=True, metavar="OUT.csv",
                       help="the fused CSV (- for standard output)")
     fuse.add_argument("--calibration", metavar="CALIB.json")
-    fuse.add_argument("--config", metavar="FILE.toml", help="fusion parameters "
-                      "(see skelfuse config --defaults); flags override it")
-    fuse.add_argument("--filter", choices=["kalman", "particle", "none", "holt", "one-euro"],
-                      help="the state estimator (holt and one-euro are baselines)")
-    motions = ["constant-velocity", "zero-velocity", "cv", "zv"]
-    fuse.add_argument("--motion-model", choices=motions,
-                      help="the filters' motion model (default constant-velocity)")
-    fuse.add_argument("--motion", choices=motions, dest="motion_alias",
-                      help="deprecated: the old name of --motion-model")
-    fuse.add_argument("--rule", choices=["covariance", "sequential", "average",
-                                         "weighted-average", "best-camera",
-                                         "extended-best-camera"])
-    fuse.add_argument("--process-noise", type=_finite, metavar="SCALE",
-                      help="multiply every joint group's process noise (more: less lag)")
-    fuse.add_argument("--no-constraints", action="store_true", help="no bone-length constraints")
-    fuse.add_argument("--no-outliers", action="store_true", help="no innovation gating")
-    fuse.add_argument("--mirror", action="append", metavar="CAM", default=[],
-                      help="swap left and right of camera CAM first (repeatable)")
+    _fusion_flags(fuse)
     fuse.add_argument("--smooth", action="store_true",
                       help="offline Rauch-Tung-Striebel smoothing (best accuracy, not live)")
-    fuse.add_argument("--max-people", type=_integer, metavar="N",
-                      help="follow at most N people at once (default 6)")
-    fuse.add_argument("--particles", type=_integer, metavar="N",
-                      help="particle filter: particles per joint (default 5000)")
-    fuse.add_argument("--resampler", choices=["systematic", "stratified", "residual",
-                                              "multinomial"],
-                      help="particle filter: resampling scheme (default systematic)")
-    fuse.add_argument("--estimator", choices=["mean", "mode"],
-                      help="particle filter: weighted mean (default) or histogram mode")
-    fuse.add_argument("--grid", type=_finite, metavar="METRES",
-                      help="particle filter: round particle positions to this grid "
-                      "(the thesis's 0.01 or 0.001)")
-    fuse.add_argument("--particle-gate", type=_finite, metavar="D2",
-                      help="particle filter: particles further than this squared Mahalanobis "
-                      "distance from the measurement get no weight (thesis 3.2.5; default off)")
-    fuse.add_argument("--threads", type=_integer, metavar="N",
-                      help="particle filter: threads (default: every core)")
-    fuse.add_argument("--seed", type=_integer, metavar="N",
-                      help="particle filter: random seed (default 0; runs repeat exactly)")
     _sample_flag(fuse)
     _reading(fuse)
     fuse.set_defaults(run="fuse")
@@ -247,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     config.add_argument("file", nargs="?", metavar="FILE.toml",
                         help="print this file's effective parameters")
     config.set_defaults(run="config")
+
+    _live_parsers(commands)
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",

@@ -1,0 +1,121 @@
+"""``skelfuse live``: the hub (:mod:`skelfuse.live.hub`) with its sinks, recorder and status
+display, until interrupted or ``--duration`` ends."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from ..errors import InputError
+from .common import EXIT_OK
+
+
+def _checked(args: argparse.Namespace) -> None:
+    from ..io.atomic import refuse_inputs
+
+    for flag, value, low in (("--rate", args.rate, 0.0), ("--deadline", args.deadline, 0.0),
+                             ("--stall", args.stall, 0.0), ("--calibrate-for",
+                                                            args.calibrate_for, 0.0)):
+        if not value > low:
+            raise InputError(f"{flag} must be positive, got {value:g}")
+    if args.duration is not None and args.duration <= 0:
+        raise InputError(f"--duration must be positive, got {args.duration:g}")
+    outputs = [o for o in (args.csv, args.record, args.save_calibration) if o]
+    for output in outputs:
+        refuse_inputs(output, [args.calibration, args.config])
+    if len(set(outputs)) != len(outputs):
+        raise InputError("--csv, --record and --save-calibration must name different files")
+    if args.save_calibration and args.calibration:
+        raise InputError("--save-calibration saves a live calibration; --calibration gives "
+                         "one already")
+
+
+def _status_display(as_json: bool):
+    from ..live.status import status_json, status_table
+
+    shown = [0]
+
+    def show(snapshot: dict) -> None:
+        if as_json:
+            print(status_json(snapshot), flush=True)
+        table = status_table(snapshot)
+        if sys.stderr.isatty():
+            up = f"\x1b[{shown[0]}F\x1b[J" if shown[0] else ""
+            print(up + table, file=sys.stderr, flush=True)
+            shown[0] = table.count("\n") + 1
+        elif not as_json and int(snapshot["time"]) % 10 == 0:
+            print(table, file=sys.stderr, flush=True)  # a log gets it every ten seconds
+
+    return show
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io.calibration import read_calibration, write_calibration
+    from ..live.fused_stream import FusedStreamSink
+    from ..live.hub import Hub, HubOptions
+    from ..live.lsl import LslTransport
+    from ..sinks.csv import CsvSink
+    from .fuse import fusion_config
+
+    _checked(args)
+    config = fusion_config(args)
+    calibration = read_calibration(args.calibration) if args.calibration else None
+    transport = LslTransport(args.lsl_config)
+    sinks = [FusedStreamSink(transport, config.association.max_people)]
+    if args.csv:
+        sinks.append(CsvSink(args.csv))
+    if args.websocket is not None:
+        from ..live.websocket import WebSocketSink
+
+        sinks.append(WebSocketSink(args.websocket))
+    recorder = None
+    if args.record:
+        from ..live.recorder import LiveRecorder
+
+        def recorder(cameras, calibration, config, skeleton):
+            return LiveRecorder(args.record, cameras, calibration, config, skeleton)
+
+    def calibrated(result) -> None:
+        quality = result.extra.get("quality", {})
+        print(f"skelfuse live: calibrated {len(result.cameras)} cameras (verdict "
+              f"{quality.get('verdict', 'n/a')})", file=sys.stderr, flush=True)
+        if args.save_calibration:
+            write_calibration(result, args.save_calibration)
+            print(f"skelfuse live: wrote {args.save_calibration}", file=sys.stderr, flush=True)
+
+    options = HubOptions(calibration=calibration, cameras=args.camera, rate=args.rate,
+                         deadline=args.deadline / 1e3, duration=args.duration,
+                         stall=args.stall / 1e3, calibrate_for=args.calibrate_for,
+                         config=config)
+    hub = Hub(transport, options, sinks, recorder=recorder,
+              say=lambda text: print(f"skelfuse live: {text}", file=sys.stderr, flush=True),
+              status=_status_display(args.status_json), on_calibrated=calibrated)
+    for name in ("SIGINT", "SIGTERM"):  # a clean end: outputs complete, exit status 0
+        try:
+            signal.signal(getattr(signal, name), lambda *_: hub.stop())
+        except ValueError:  # not the main thread (a test calling main())
+            pass
+    _announce_on_open(sinks)
+    from ..fusion.warmup import warm_up
+    from .compiling import CompileNote
+
+    warm_up(config, note=CompileNote("live"))  # before any stream: the loop never waits on it
+    hub.run()
+    print(f"skelfuse live: fused {hub.ticks:,} ticks, published {hub.published:,} frames",
+          file=sys.stderr)
+    return EXIT_OK
+
+
+def _announce_on_open(sinks) -> None:
+    """Print each network sink's address on stdout once it serves (``websocket: URL``)."""
+    for sink in sinks:
+        opened = sink.open
+
+        def open_and_say(skeleton, *, rate=None, _sink=sink, _open=opened):
+            _open(skeleton, rate=rate)
+            url = getattr(_sink, "url", None)
+            if url:
+                print(f"websocket: {url}", flush=True)
+
+        sink.open = open_and_say
