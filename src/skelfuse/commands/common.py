@@ -88,3 +88,15 @@ class Note:
             self.timer.daemon = True
             self.timer.start()
 
+
+
+def on_stop_signals(stop) -> None:
+    """Call ``stop()`` on SIGINT or SIGTERM instead of unwinding: the long-running commands
+    (``node``, ``live``) then end their loop cleanly, outputs complete, exit status 0. (Not
+    from a thread other than the main one, as in a test calling ``main()``: ignored.)"""
+    import contextlib
+    import signal
+
+    for name in ("SIGINT", "SIGTERM"):
+        with contextlib.suppress(ValueError):
+            signal.signal(getattr(signal, name), lambda *_: stop())

@@ -4,11 +4,10 @@ display, until interrupted or ``--duration`` ends."""
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 
 from ..errors import InputError
-from .common import EXIT_OK
+from .common import EXIT_OK, on_stop_signals
 
 
 def _checked(args: argparse.Namespace) -> None:
@@ -55,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from ..live.fused_stream import FusedStreamSink
     from ..live.hub import Hub, HubOptions
     from ..live.lsl import LslTransport
+    from ..live.status import status_json
     from ..sinks.csv import CsvSink
     from .fuse import fusion_config
 
@@ -90,12 +90,10 @@ def run(args: argparse.Namespace) -> int:
                          config=config)
     hub = Hub(transport, options, sinks, recorder=recorder,
               say=lambda text: print(f"skelfuse live: {text}", file=sys.stderr, flush=True),
-              status=_status_display(args.status_json), on_calibrated=calibrated)
-    for name in ("SIGINT", "SIGTERM"):  # a clean end: outputs complete, exit status 0
-        try:
-            signal.signal(getattr(signal, name), lambda *_: hub.stop())
-        except ValueError:  # not the main thread (a test calling main())
-            pass
+              status=_status_display(args.status_json), on_calibrated=calibrated,
+              events=(lambda event: print(status_json(event), flush=True))
+              if args.status_json else None)
+    on_stop_signals(hub.stop)
     _announce_on_open(sinks)
     from ..fusion.warmup import warm_up
     from .compiling import CompileNote

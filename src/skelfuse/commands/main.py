@@ -156,6 +156,8 @@ def _live_parsers(commands) -> None:
     node.add_argument("--loop", action="store_true", help="replay again and again")
     node.add_argument("--speed", type=_finite, default=1.0, metavar="X",
                       help="replay at X times the recorded pace (default 1)")
+    node.add_argument("--camera", action="append", default=[], metavar="NAME",
+                      help="publish only this camera of the recording (repeatable)")
     node.add_argument("--simulate", action="store_true",
                       help="a simulated rig watching a motion clip, looped")
     node.add_argument("--motion", default="cmu_131_01", metavar="CLIP",
@@ -170,6 +172,11 @@ def _live_parsers(commands) -> None:
                       "(pip install 'skelfuse[azure]')")
     node.add_argument("--device", type=_whole(0, 63), default=0,
                       help="--azure: the device index (default 0)")
+    node.add_argument("--orbbec", action="store_true",
+                      help="--azure: an Orbbec Femto through Orbbec's K4A wrapper")
+    node.add_argument("--latency", type=_finite, default=0.0, metavar="S",
+                      help="--azure: seconds of body-tracking latency to take off each "
+                      "stamp (default 0: unknown, not compensated)")
     node.add_argument("--duration", type=_finite, metavar="S", help="stop after S seconds")
     _lsl_flag(node)
     _reading(node)

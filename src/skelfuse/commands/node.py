@@ -4,23 +4,11 @@ streams (:mod:`skelfuse.live.node`)."""
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 
 from ..errors import InputError
-from .common import EXIT_OK, read_options
-
-
-def _stopper() -> threading.Event:
-    """SIGINT and SIGTERM end the node cleanly (its outlets closed), exit status 0."""
-    stop = threading.Event()
-    for name in ("SIGINT", "SIGTERM"):
-        try:
-            signal.signal(getattr(signal, name), lambda *_: stop.set())
-        except ValueError:  # not the main thread (a test calling main())
-            pass
-    return stop
+from .common import EXIT_OK, on_stop_signals, read_options
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,12 +20,13 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration must be positive, got {args.duration:g}")
     transport = LslTransport(args.lsl_config)
-    stop = _stopper()
+    stop = threading.Event()  # SIGINT, SIGTERM: the outlets closed, exit status 0
+    on_stop_signals(stop.set)
     if args.azure:
         from ..live.node import run_azure
 
-        pushed = run_azure(transport, device=args.device, duration=args.duration,
-                           stop=stop.is_set)
+        pushed = run_azure(transport, device=args.device, orbbec=args.orbbec,
+                           latency=args.latency, duration=args.duration, stop=stop.is_set)
     else:
         from ..live.node import replay
 
@@ -53,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
             recording = read_recording(args.inputs, **read_options(args))
             loop, model = args.loop, "replay"
         pushed = replay(transport, recording, speed=args.speed, loop=loop,
-                        duration=args.duration, model=model, stop=stop.is_set)
+                        duration=args.duration, model=model, cameras=args.camera,
+                        stop=stop.is_set)
     print(f"skelfuse node: published {pushed:,} frames", file=sys.stderr)
     return EXIT_OK

@@ -131,18 +131,20 @@ class Hub:
     ``sinks`` get the fused frames (opened when fusion starts, closed at the end);
     ``recorder`` (a :class:`~skelfuse.live.recorder.LiveRecorder` factory: called with the
     camera list, calibration, config and fused skeleton once they are known) records;
-    ``say(text)`` reports events (one line each); ``status(snapshot)`` gets the status dict
-    once a second; ``on_calibrated(calibration)`` is told of a live calibration.
+    ``say(text)`` reports events (one line each) and ``events(dict)`` gets them as data;
+    ``status(snapshot)`` gets the status dict once a second; ``on_calibrated(calibration)``
+    is told of a live calibration.
     """
 
     def __init__(self, transport: Transport, options: HubOptions, sinks: Sequence[Sink] = (),
                  *, recorder=None, say: Callable[[str], None] | None = None,
                  status: Callable[[dict], None] | None = None,
+                 events: Callable[[dict], None] | None = None,
                  on_calibrated: Callable[[Calibration], None] | None = None) -> None:
         self.transport, self.options, self.sinks = transport, options, list(sinks)
         self._make_recorder, self.recorder = recorder, None
         self.say = say or (lambda text: None)
-        self._status = status
+        self._status, self._events = status, events
         self._on_calibrated = on_calibrated
         self.calibration = options.calibration
         self.cameras: dict[str, HubCamera] = {}  # by device key
@@ -227,10 +229,18 @@ class Hub:
             return found.name in self.options.cameras
         return found.name != FUSED_NAME  # a hub's own output is not a camera
 
-    def _warn(self, key: str, text: str) -> None:
+    def _note(self, kind: str, text: str, **data) -> None:
+        """Report an event: a line for people (``say``), a dict for scripts (``events``:
+        ``{"event": kind, "time": hub clock, ...data}``)."""
+        self.say(text)
+        if self._events is not None:
+            self._events({"event": kind, "time": self.transport.clock(), **data})
+
+    def _warn(self, key: str, text: str, **data) -> None:
+        """A warning, once per ``key``."""
         if key not in self._warned:
             self._warned.add(key)
-            self.say(f"warning: {text}")
+            self._note("warning", f"warning: {text}", key=key.split(":", 1)[0], **data)
 
     def _admit(self, discovery: _Discovery, now: float) -> None:
         while True:
@@ -239,17 +249,19 @@ class Hub:
             except queue.Empty:
                 return
             if inlet is None:
-                self._warn(f"open:{found.uid}", f"stream {found.name!r}: {problem}")
+                self._warn(f"open:{found.uid}", f"stream {found.name!r}: {problem}",
+                           stream=found.name)
                 continue
             refused = self._refusal(found, inlet)
             if refused:
-                self._warn(f"refused:{found.uid}", refused)
+                self._warn(f"refused:{found.uid}", refused, stream=found.name)
                 inlet.close()
                 continue
             old = self.cameras.get(found.key)
             if old is not None:
                 old.inlet.close()
-                self.say(f"camera {found.name!r} is back (a new stream of the same device)")
+                self._note("back", f"camera {found.name!r} is back (a new stream of the same "
+                           "device)", camera=found.name)
             camera = HubCamera(found.name, found, inlet, self._layout)
             camera.mapping = self._mapping(camera)
             if old is not None:
@@ -258,9 +270,9 @@ class Hub:
             if self._first_camera is None:
                 self._first_camera = now
             if old is None:
-                self.say(f"camera {found.name!r}: found ({camera.layout.skeleton.title}, "
-                         f"{camera.layout.n_slots} bodies, {found.rate:g} Hz, "
-                         f"on {found.host})")
+                self._note("found", f"camera {found.name!r}: found "
+                           f"({camera.layout.skeleton.title}, {camera.layout.n_slots} bodies, "
+                           f"{found.rate:g} Hz, on {found.host})", camera=found.name)
 
     def _refusal(self, found: Found, inlet) -> str | None:
         """Why ``found`` cannot join (None: it can); sets ``self._layout`` when it can."""
@@ -295,17 +307,19 @@ class Hub:
             frames = camera.read(now)
             change = camera.check(now, self.options.stall)
             if change == "lost":
-                self.say(f"camera {camera.name!r}: lost (nothing for "
-                         f"{1e3 * self.options.stall:.0f} ms)")
+                self._note("lost", f"camera {camera.name!r}: lost (nothing for "
+                           f"{1e3 * self.options.stall:.0f} ms)", camera=camera.name,
+                           last_sample=camera.last_sample)
             elif change == "live" and camera.counts.readmitted:
-                self.say(f"camera {camera.name!r}: live again")
+                self._note("live", f"camera {camera.name!r}: live again", camera=camera.name)
             if camera.counts.off_clock and camera.counts.off_clock == camera.counts.received:
                 self._warn(f"clock:{camera.name}", f"camera {camera.name!r}: timestamps more "
-                           "than 1 s off the hub's clock: its frames are dropped")
+                           "than 1 s off the hub's clock: its frames are dropped",
+                           camera=camera.name)
             if camera.counts.bad_values:
                 self._warn(f"values:{camera.name}", f"camera {camera.name!r}: NaN or "
                            "infinite values where numbers were due: those joints are "
-                           "left out")
+                           "left out", camera=camera.name)
             if frames:
                 self._take(camera.name, frames)
                 taken += len(frames)
@@ -351,11 +365,13 @@ class Hub:
             camera.mapping = self._mapping(camera)
         missing = [n for n in names if n not in seen]
         if missing:
-            self.say(f"fusing {len(names) - len(missing)} of {len(names)} cameras; waiting "
-                     f"for {', '.join(missing)}")
+            self._note("fusing", f"fusing {len(names) - len(missing)} of {len(names)} "
+                       f"cameras; waiting for {', '.join(missing)}", cameras=names,
+                       missing=missing)
         else:
-            self.say(f"fusing {len(names)} cameras at {self.options.rate:g} Hz (deadline "
-                     f"{1e3 * self.options.deadline:.0f} ms)")
+            self._note("fusing", f"fusing {len(names)} cameras at {self.options.rate:g} Hz "
+                       f"(deadline {1e3 * self.options.deadline:.0f} ms)", cameras=names,
+                       missing=[])
         if self._make_recorder is not None:
             slots = {c.name: c.layout.n_slots for c in self.cameras.values()}
             self.recorder = self._make_recorder(
@@ -369,8 +385,8 @@ class Hub:
         if self._collecting is None:
             self._collecting = {}
             self._collect_start = now
-            self.say(f"calibrating: walk around where every camera sees you for "
-                     f"{self.options.calibrate_for:g} s")
+            self._note("calibrating", f"calibrating: walk around where every camera sees "
+                       f"you for {self.options.calibrate_for:g} s")
             return
         if now - self._collect_start < self.options.calibrate_for:
             return
@@ -381,7 +397,8 @@ class Hub:
         try:
             self.calibration = calibrate_frames(collected, skeletons)
         except InputError as error:
-            self.say(f"calibration failed: {error.message}; collecting again")
+            self._note("calibration-failed", f"calibration failed: {error.message}; "
+                       "collecting again", problem=error.message)
             self._collecting, self._collect_start = {}, now
             return
         if self._on_calibrated is not None:
@@ -434,7 +451,8 @@ class Hub:
         fused = {"phase": phase, "ticks": self.ticks, "published": self.published,
                  "people": self.people, "rate": self.options.rate,
                  "latency_ms": 1e3 * float(np.median(recent)) if recent else None,
-                 "cpu": self.cpu_share, "longest_pass_ms": 1e3 * self._gap}
+                 "cpu": self.cpu_share, "longest_pass_ms": 1e3 * self._gap,
+                 "held": 0 if self.sync is None else self.sync.held, "rss_mb": _rss_mb()}
         self._gap = 0.0
         if self._collecting is not None:
             fused["calibration_progress"] = min(1.0, (now - self._collect_start)
@@ -444,3 +462,15 @@ class Hub:
     def _report(self, now: float) -> None:
         if self._status is not None:
             self._status(self.snapshot(now))
+
+
+def _rss_mb() -> float | None:
+    """This process's resident memory, MB (None where /proc is not there)."""
+    try:
+        with open("/proc/self/statm") as file:
+            pages = int(file.read().split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    import os
+
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20

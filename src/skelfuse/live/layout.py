@@ -206,9 +206,10 @@ def decode(layout: StreamLayout, samples: np.ndarray
     finite = np.isfinite(positions)
     present = finite.all(axis=3)
     bad = np.isinf(values).sum(axis=1)
-    partly = finite.any(axis=3) != present  # a joint missing a coordinate is absent
-    if partly.any():
-        bad += partly.sum(axis=(1, 2))
+    partly = finite.any(axis=3) != present  # a joint missing a coordinate is absent ...
+    if partly.any():  # ... and bad, unless an infinity (counted already) is why
+        nan = np.isnan(positions)
+        bad += (nan.any(axis=3) & ~nan.all(axis=3)).sum(axis=(1, 2))
     confidence = padded[:, layout.confidence]  # (n, S, J), NaN where not a channel
     listed = layout.confidence >= 0
     with np.errstate(invalid="ignore"):

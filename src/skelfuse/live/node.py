@@ -123,52 +123,75 @@ def replay_cameras(recording: Recording, *, lag: float = 0.0, model: str = "repl
 
 
 def _schedule(streams: Sequence[CameraStream], loop: bool
-              ) -> Iterator[tuple[float, int, int]]:
-    """``(recorded time, camera, frame)`` of every frame of every camera in time order;
-    with ``loop`` forever, each pass one frame period after the last."""
+              ) -> tuple[float, Iterator[tuple[float, int, int]]]:
+    """The span of one pass (seconds: the recording's first frame to its last, plus one
+    frame period) and ``(seconds since the recording's first frame, camera, frame)`` of
+    every frame of every camera in time order; with ``loop`` forever, pass after pass."""
     start = min(float(s.timestamps[0]) for s in streams if s.n_frames)
     end = max(float(s.timestamps[-1]) for s in streams if s.n_frames)
     periods = [np.median(np.diff(s.timestamps)) if s.n_frames > 1 else 1 / 30 for s in streams]
     span = end - start + float(min(periods))
-    def frames(c: int, shift: float) -> Iterator[tuple[float, int, int]]:
-        return ((float(t) + shift, c, i) for i, t in enumerate(streams[c].timestamps))
 
-    shift = 0.0
-    while True:
-        merged = heapq.merge(*[frames(c, shift) for c in range(len(streams))])
-        yield from ((t - start, c, i) for t, c, i in merged)
-        if not loop:
-            return
-        shift += span
+    def frames(c: int, shift: float) -> Iterator[tuple[float, int, int]]:
+        return ((float(t) - start + shift, c, i) for i, t in enumerate(streams[c].timestamps))
+
+    def passes() -> Iterator[tuple[float, int, int]]:
+        shift = 0.0
+        while True:
+            yield from heapq.merge(*[frames(c, shift) for c in range(len(streams))])
+            if not loop:
+                return
+            shift += span
+
+    return span, passes()
 
 
 def replay(transport: Transport, recording: Recording, *, speed: float = 1.0,
            loop: bool = False, duration: float | None = None, lag: float = 0.0,
-           model: str = "replay", stop: Callable[[], bool] | None = None,
+           model: str = "replay", cameras: Sequence[str] = (),
+           stop: Callable[[], bool] | None = None,
            announce: Callable[[str], None] | None = None) -> int:
-    """Publish every camera of ``recording`` and replay its frames at ``speed`` times
-    their pace (``loop``: again and again), for at most ``duration`` seconds or until
-    ``stop()`` says so. Returns the frames pushed."""
+    """Publish the cameras of ``recording`` (those named in ``cameras``; default all) and
+    replay their frames at ``speed`` times their pace, for at most ``duration`` seconds or
+    until ``stop()`` says so. Returns the frames pushed.
+
+    Without ``loop`` the replay starts at once. With ``loop`` it runs pass after pass,
+    anchored to the node's clock: pass k starts at clock k × the pass's length, and a node
+    starts within the pass under way. So several nodes on one machine, each replaying some
+    cameras of one recording, stay in step, however late each one started."""
     if not math.isfinite(speed) or speed <= 0:
         raise InputError(f"--speed must be a positive number, got {speed!r}")
-    streams = [s for s in recording.streams()]
+    streams = list(recording.streams())
     if not any(s.n_frames for s in streams):
         raise InputError("nothing to replay: the recording has no frames")
-    cameras = replay_cameras(recording, lag=lag, model=model)
-    publishers = [Publisher(transport, camera) for camera in cameras]
+    unknown = [name for name in cameras if name not in recording.cameras]
+    if unknown:
+        raise InputError(f"--camera {unknown[0]!r}: the recording's cameras are "
+                         f"{', '.join(recording.cameras)}")
+    chosen = [c for c, s in enumerate(streams) if not cameras or s.name in cameras]
+    publishers = {c: Publisher(transport, camera)
+                  for c, camera in zip(range(len(streams)),
+                                       replay_cameras(recording, lag=lag, model=model),
+                                       strict=True) if c in chosen}
     announce = announce or (lambda text: print(text, file=sys.stderr, flush=True))
-    for camera in cameras:
+    for publisher in publishers.values():
+        camera = publisher.camera
         announce(f"skelfuse node: publishing {camera.name!r} ({camera.skeleton}, "
                  f"{camera.slots} bodies, {camera.rate:.0f} Hz, source id "
                  f"{camera.source_id})")
-    origin = transport.clock() + 0.05
+    span, schedule = _schedule(streams, loop)
+    now = transport.clock()
+    origin = math.floor(now / (span / speed)) * span / speed if loop else now + 0.05
     announce(f"skelfuse node: origin {origin:.6f} (node clock of the recording's first frame)")
     stop = stop or (lambda: False)
+    end = math.inf if duration is None else now + duration
     try:
-        for offset, c, i in _schedule(streams, loop):
+        for offset, c, i in schedule:
             due = origin + offset / speed
-            if duration is not None and due - origin > duration:
+            if due > end:
                 break
+            if c not in publishers or due < now:  # not published, or before the start
+                continue
             wait = due - transport.clock()
             if wait > 0:
                 time.sleep(wait)
@@ -177,6 +200,38 @@ def replay(transport: Transport, recording: Recording, *, speed: float = 1.0,
             s = streams[c]
             publishers[c].push(CameraFrame(s.positions[i], s.states[i], s.body_ids[i]), due)
     finally:
-        for publisher in publishers:
+        for publisher in publishers.values():
             publisher.close()
-    return sum(p.pushed for p in publishers)
+    return sum(p.pushed for p in publishers.values())
+
+
+def run_azure(transport: Transport, *, device: int = 0, orbbec: bool = False,
+              latency: float = 0.0, duration: float | None = None,
+              stop: Callable[[], bool] | None = None,
+              announce: Callable[[str], None] | None = None) -> int:
+    """Publish an Azure Kinect (or, ``orbbec``, an Orbbec Femto through its K4A wrapper)
+    live: each body frame stamped with the node's clock when the SDK handed it over, less
+    ``latency`` seconds (the Body Tracking SDK's lag, where the user measured it). Runs for
+    ``duration`` seconds or until ``stop()``; returns the frames pushed."""
+    from .azure import AzureCamera
+
+    camera = AzureCamera(device, latency=latency, orbbec=orbbec)
+    node_camera = NodeCamera(camera.name, camera.source_id, camera.skeleton, camera.slots,
+                             camera.rate, camera.latency, camera.manufacturer, camera.model)
+    publisher = Publisher(transport, node_camera)
+    announce = announce or (lambda text: print(text, file=sys.stderr, flush=True))
+    announce(f"skelfuse node: publishing {camera.name!r} ({camera.model}, serial "
+             f"{camera.source_id}, {camera.rate:.0f} Hz)")
+    stop = stop or (lambda: False)
+    end = math.inf if duration is None else transport.clock() + duration
+    frames = camera.frames()
+    try:
+        for _, frame in frames:
+            now = transport.clock()
+            publisher.push(frame, now)
+            if stop() or now >= end:
+                break
+    finally:
+        frames.close()
+        publisher.close()
+    return publisher.pushed

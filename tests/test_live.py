@@ -1,0 +1,265 @@
+"""The live hub with real processes on loopback: camera nodes publish, ``skelfuse live``
+fuses on a deadline, and each fault of the issue (a node killed, back, frozen; two streams of
+one device; malformed streams; clocks far off; a flood) leaves it fusing the rest."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from live_processes import Command, clock, tick_gaps, write_rig
+
+pytest.importorskip("pylsl", reason="the live extra (pylsl) is not installed")
+
+#: Seconds a camera may stay silent before the hub calls it lost (the hub's default).
+STALL = 0.2
+#: Slack for the hub's loop and a busy two-core machine on top of a stated bound.
+SLACK = 0.06
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    """A simulated three-camera rig (front-3, one person), a file per camera."""
+    from skelfuse.sim.simulate import simulate
+
+    folder = tmp_path_factory.mktemp("rig")
+    result = simulate("cmu_131_01", "front-3", seed=0)
+    return {"skf": write_rig(result.recording, folder),
+            "calibration": folder / "calibration.json",
+            "recording": result.recording, "folder": folder}
+
+
+def _nodes(rig, *names, extra=()):
+    return {name: _node(rig, name, *extra) for name in names}
+
+
+def _node(rig, name, *extra):
+    return Command("node", rig["skf"], "--camera", name, "--loop", *extra)
+
+
+def _hub(rig, tmp_path, seconds, *extra):
+    return Command("live", "--calibration", rig["calibration"], "--duration", seconds,
+                   "--status-json", "--csv", tmp_path / "live.csv", *extra)
+
+
+def _stop(*commands):
+    for command in commands:
+        if isinstance(command, dict):
+            _stop(*command.values())
+        else:
+            command.stop()
+
+
+def _fusing(hub):
+    return hub.events("fusing")
+
+
+def test_hub_started_first_fuses_nodes_that_come_later(rig, tmp_path):
+    hub = _hub(rig, tmp_path, 14)
+    try:
+        time.sleep(1.5)  # the hub waits for streams that do not exist yet
+        nodes = _nodes(rig, "cam1", "cam2")
+        hub.wait_for(lambda: _fusing(hub), 20, "the hub starts fusing")
+        time.sleep(2.0)
+        late = _nodes(rig, "cam3")  # a node added to a running fusion
+        hub.wait_for(lambda: hub.events("found", camera="cam3"), 10, "cam3 is found")
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        _stop(hub, nodes, late)
+    last = hub.statuses()[-1]
+    states = {c["camera"]: c for c in last["cameras"]}
+    assert set(states) == {"cam1", "cam2", "cam3"}
+    assert all(c["state"] == "live" and c["rate"] > 20 for c in states.values()), states
+    assert last["fused"]["people"] == 1
+    gaps = tick_gaps(tmp_path / "live.csv")
+    assert len(gaps) > 200 and np.median(gaps) == pytest.approx(1 / 30, abs=2e-3)
+
+
+def test_a_killed_node_is_lost_at_once_and_readmitted_when_it_returns(rig, tmp_path):
+    nodes = _nodes(rig, "cam1", "cam2", "cam3")
+    hub = _hub(rig, tmp_path, 16)
+    try:
+        hub.wait_for(lambda: _fusing(hub), 30, "the hub starts fusing")
+        hub.wait_for(lambda: all(c["state"] == "live" for c in hub.statuses()[-1]["cameras"])
+                     if hub.statuses() else False, 10, "every camera live")
+        killed = nodes["cam2"].signal(signal.SIGKILL)
+        lost = hub.wait_for(lambda: hub.events("lost", camera="cam2"), 5, "cam2 lost")[0]
+        time.sleep(2.0)
+        restarted = clock()
+        nodes["cam2"] = _node(rig, "cam2")
+        back = hub.wait_for(lambda: hub.events("live", camera="cam2"), 15, "cam2 back")[0]
+        published = nodes["cam2"].wait_for(lambda: [t for t, line in nodes["cam2"].errors
+                                                    if "origin" in line], 10, "node starts")
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        _stop(hub, nodes)
+    # lost within the stall timeout of the last sample, which came before the kill
+    assert lost["time"] - killed <= STALL + SLACK
+    assert lost["time"] - lost["last_sample"] == pytest.approx(STALL, abs=SLACK)
+    # re-admitted within 2 s of the restarted node publishing (its start-up aside)
+    assert back["time"] - max(published[0], restarted) <= 2.0
+    # the others kept being fused: no tick missing around the kill
+    times = np.unique(np.loadtxt(tmp_path / "live.csv", delimiter=",", skiprows=1,
+                                 usecols=1))
+    around = times[(times > killed - 1) & (times < killed + 2)]
+    assert len(around) > 60 and np.diff(around).max() <= 2.5 / 30
+
+
+def test_a_frozen_node_counts_as_lost_after_the_stall_timeout(rig, tmp_path):
+    nodes = _nodes(rig, "cam1", "cam2")
+    hub = _hub(rig, tmp_path, 10, "--camera", "cam1", "--camera", "cam2")
+    try:
+        hub.wait_for(lambda: hub.events("fusing"), 30, "the hub starts fusing")
+        time.sleep(1.0)
+        frozen = nodes["cam1"].signal(signal.SIGSTOP)
+        lost = hub.wait_for(lambda: hub.events("lost", camera="cam1"), 5, "cam1 lost")[0]
+        time.sleep(1.0)
+        nodes["cam1"].signal(signal.SIGCONT)
+        hub.wait_for(lambda: hub.events("live", camera="cam1"), 5, "cam1 live again")
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        nodes["cam1"].signal(signal.SIGCONT)
+        _stop(hub, nodes)
+    assert lost["time"] - frozen <= STALL + SLACK
+    assert hub.events("lost", camera="cam2") == []
+
+
+def test_two_streams_of_one_device_are_refused(rig, tmp_path):
+    nodes = _nodes(rig, "cam1", "cam2")
+    hub = _hub(rig, tmp_path, 8)
+    try:
+        hub.wait_for(lambda: hub.events("found", camera="cam1"), 30, "cam1 found")
+        twin = _node(rig, "cam1")  # the same source id
+        warning = hub.wait_for(lambda: hub.events("warning", key="refused"), 10,
+                               "the twin refused")[0]
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        _stop(hub, nodes, twin)
+    assert warning["stream"] == "cam1"
+    assert "source id" in hub.stderr() and "refused" in hub.stderr()
+    assert len(hub.events("found", camera="cam1")) == 1
+
+
+def _outlet(pylsl, name: str, channels: list[dict], source: str, skeleton=None):
+    info = pylsl.StreamInfo(name, "MoCap", max(1, len(channels)), 30, pylsl.cf_float32, source)
+    if channels:
+        listed = info.desc().append_child("channels")
+        for entry in channels:
+            channel = listed.append_child("channel")
+            for key, value in entry.items():
+                channel.append_child_value(key, value)
+    return pylsl.StreamOutlet(info)
+
+
+def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_path):
+    """No description, an unknown joint, a description that disagrees with the channel
+    count, and a well-described camera sending NaN and infinities, beside a good node."""
+    import pylsl
+
+    from skelfuse.live.layout import describe, encode, parse_layout
+    from skelfuse.model.frames import CameraFrame
+
+    nodes = _nodes(rig, "cam1")
+    good = describe("kinect_v2", 1)
+    outlets = [
+        _outlet(pylsl, "bare", [], "t-bare"),
+        _outlet(pylsl, "tail", [{"type": "PositionX", "marker": "Tail"}] * 3, "t-tail"),
+        _outlet(pylsl, "short", list(good.channels)[:10], "t-short"),
+    ]
+    # cam2 of the calibration, but its values are NaN and infinite in places
+    info = pylsl.StreamInfo("cam2", "MoCap", good.channel_count, 30, pylsl.cf_float32, "t-nan")
+    listed = info.desc().append_child("channels")
+    for entry in good.channels:
+        channel = listed.append_child("channel")
+        for key, value in entry.items():
+            channel.append_child_value(key, value)
+    nan_outlet = pylsl.StreamOutlet(info)
+    layout = parse_layout(good.xml(), good.channel_count, stream="cam2")
+    stream = rig["recording"].cameras["cam2"]
+    hub = _hub(rig, tmp_path, 9)
+    try:
+        end = time.monotonic() + 11
+        i = 0
+        while time.monotonic() < end and hub.process.poll() is None:
+            frame = CameraFrame(stream.positions[i % stream.n_frames],
+                                stream.states[i % stream.n_frames], np.array([1]))
+            sample = encode(layout, frame)
+            sample[layout.position[0, 3, 0]] = np.inf
+            sample[layout.confidence[0, 4]] = np.nan
+            nan_outlet.push_sample(sample, pylsl.local_clock())
+            for outlet in outlets:
+                outlet.push_sample(np.zeros(outlet.channel_count, np.float32))
+            i += 1
+            time.sleep(1 / 30)
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        _stop(hub, nodes)
+    warnings = hub.events("warning")
+    refused = {w["stream"] for w in warnings if w["key"] == "refused"}
+    assert refused == {"bare", "tail", "short"}, hub.stderr()
+    assert len(hub.events("warning", key="values", camera="cam2")) == 1
+    text = hub.stderr()
+    assert "no channel description" in text and "unknown joint name 'Tail'" in text
+    assert "describes 10 channels but carries" in text
+    status = {c["camera"]: c for c in hub.statuses()[-1]["cameras"]}
+    assert status["cam2"]["state"] == "live" and status["cam2"]["bad_values"] > 100
+    assert hub.statuses()[-1]["fused"]["people"] == 1  # cam1 and cam2 still fused
+    assert len(tick_gaps(tmp_path / "live.csv")) > 100
+
+
+def test_timestamps_far_off_the_hub_clock_are_dropped_and_counted(rig, tmp_path):
+    import pylsl
+
+    from skelfuse.live.layout import describe, encode, parse_layout
+    from skelfuse.model.frames import CameraFrame
+
+    nodes = _nodes(rig, "cam1")
+    good = describe("kinect_v2", 1)
+    info = pylsl.StreamInfo("cam3", "MoCap", good.channel_count, 30, pylsl.cf_float32, "t-off")
+    listed = info.desc().append_child("channels")
+    for entry in good.channels:
+        channel = listed.append_child("channel")
+        for key, value in entry.items():
+            channel.append_child_value(key, value)
+    outlet = pylsl.StreamOutlet(info)
+    layout = parse_layout(good.xml(), good.channel_count, stream="cam3")
+    stream = rig["recording"].cameras["cam3"]
+    hub = _hub(rig, tmp_path, 8)
+    try:
+        end = time.monotonic() + 10
+        i = 0
+        while time.monotonic() < end and hub.process.poll() is None:
+            frame = CameraFrame(stream.positions[i % stream.n_frames],
+                                stream.states[i % stream.n_frames], np.array([1]))
+            outlet.push_sample(encode(layout, frame), pylsl.local_clock() + 5.0)  # 5 s ahead
+            i += 1
+            time.sleep(1 / 30)
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        _stop(hub, nodes)
+    assert len(hub.events("warning", key="clock", camera="cam3")) == 1
+    status = {c["camera"]: c for c in hub.statuses()[-1]["cameras"]}
+    assert status["cam3"]["off_clock"] == status["cam3"]["received"] > 100
+    assert status["cam1"]["off_clock"] == 0
+    assert len(tick_gaps(tmp_path / "live.csv")) > 100
+
+
+def test_a_node_pushing_at_300_hz_keeps_memory_bounded_and_newest_frames_used(rig, tmp_path):
+    nodes = _nodes(rig, "cam1", extra=("--speed", "10"))  # 30 Hz recording at 300 Hz
+    nodes.update(_nodes(rig, "cam2"))
+    hub = _hub(rig, tmp_path, 12)
+    try:
+        assert hub.finish(60) == 0, hub.stderr()
+    finally:
+        _stop(hub, nodes)
+    statuses = hub.statuses()
+    fast = [{c["camera"]: c for c in s["cameras"]}.get("cam1") for s in statuses[-6:]]
+    assert all(c is not None and c["rate"] > 200 for c in fast), fast
+    assert all(c["latency_ms"] < 50 for c in fast)  # fresh frames, not a backlog
+    held = [s["fused"]["held"] for s in statuses[-6:]]
+    rss = [s["fused"]["rss_mb"] for s in statuses[2:]]
+    assert max(held) <= 2 * 256  # the synchroniser's bound per camera
+    assert rss[-1] - rss[0] < 20, rss  # no growth over the run
