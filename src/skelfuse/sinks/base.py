@@ -34,13 +34,14 @@ class Sink(Protocol):
     fuser hands over fresh ones and never changes them afterwards.
 
     **A slow sink** (a network peer, a disk on a busy machine) must not slow the tick that
-    calls it. It will be wrapped, without any change to this protocol, by a sink whose
-    ``write`` puts the frame into a one-slot mailbox (the newest frame replaces one not yet
-    taken) and returns at once, and whose own thread takes frames from the mailbox and calls
-    the wrapped sink's ``write``; its ``open`` opens the wrapped sink and starts the thread,
-    its ``close`` stops the thread (waiting a bounded time) and closes the wrapped sink
-    with the same error. The caller only ever sees a :class:`Sink`. (Not built yet: every
-    sink so far writes a file or memory, which keeps up.)
+    calls it. Wrap it, without any change to this protocol, in a
+    :class:`~skelfuse.sinks.MailboxSink`, whose ``write`` puts the frame into a one-slot
+    mailbox (the newest frame replaces one not yet taken) and returns at once, and whose own
+    thread takes frames from the mailbox and calls the wrapped sink's ``write``; its
+    ``open`` opens the wrapped sink and starts the thread, its ``close`` stops the thread
+    (waiting a bounded time) and closes the wrapped sink with the same error. A failure of
+    the wrapped sink's ``write`` is raised from the next ``write`` or ``close``. The caller
+    only ever sees a :class:`Sink`.
     """
 
     def open(self, skeleton: SkeletonDefinition, *, rate: float | None = None) -> None:
