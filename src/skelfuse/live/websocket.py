@@ -191,7 +191,7 @@ class WebSocketSink(BaseSink):
     """
 
     def __init__(self, port: int | str, host: str = "127.0.0.1", *,
-                 stall_timeout: float | None = 10.0, unsent_limit: int = 16384,
+                 stall_timeout: float | None = 10.0, unsent_limit: int = 4096,
                  close_timeout: float = 2.0) -> None:
         try:
             self.port = int(port)
@@ -300,9 +300,10 @@ class WebSocketSink(BaseSink):
         app = web.Application()
         app.router.add_get("/", self._handle)
         app.router.add_get("/status", self._status)
-        self._runner = web.AppRunner(app, handle_signals=False, access_log=None)
+        self._runner = web.AppRunner(app, handle_signals=False, access_log=None,
+                                     shutdown_timeout=1.0)
         await self._runner.setup()
-        site = web.TCPSite(self._runner, self.host, self.port, shutdown_timeout=1.0)
+        site = web.TCPSite(self._runner, self.host, self.port)
         try:
             await site.start()
         except BaseException:
