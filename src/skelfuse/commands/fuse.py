@@ -176,7 +176,9 @@ FLAG_KEYS = {"filter.process_noise": "--process-noise", "association.max_people"
                 for dest, key in PARTICLE_FLAGS.items()}}
 
 
-def fusion_config(args: argparse.Namespace):
+def fusion_config(args: argparse.Namespace, base: FusionConfig | None = None):
+    """The configuration the flags give: ``--config`` (else ``base``, else the defaults)
+    with the flags on top."""
     from ..errors import InputError
     from ..fusion.config_file import load_config
 
@@ -185,7 +187,7 @@ def fusion_config(args: argparse.Namespace):
             raise InputError("--motion is the old name of --motion-model; give one of them")
         print("skelfuse fuse: --motion is deprecated; use --motion-model", file=sys.stderr)
         args.motion_model = args.motion_alias
-    config = load_config(args.config)
+    config = base if base is not None and args.config is None else load_config(args.config)
     given = [dest for dest in PARTICLE_FLAGS if getattr(args, dest) is not None]
     kind = args.filter or config.filter.kind
     if given and kind != "particle":
@@ -226,6 +228,8 @@ def run(args: argparse.Namespace) -> int:
 
     check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
                   "fuse writes the fused-skeleton CSV")
+    if len(args.inputs) == 1 and _is_live(args.inputs[0]):
+        return _run_live(args)
     config = fusion_config(args)
     note = Note("fuse")
     try:
@@ -251,4 +255,51 @@ def run(args: argparse.Namespace) -> int:
           f"{result.frames_written:,} of {result.ticks:,} frames have an estimate "
           f"({config.rule.rule}, {config.filter.kind}{smoothed}); {result.timing()}: "
           f"wrote {args.output}", file=report_stream(args.output))
+    return EXIT_OK
+
+
+# ----- a live recording: the hub's ticks replayed ---------------------------------------
+
+def _is_live(path: str) -> bool:
+    """``path`` is a recording of ``skelfuse live --record`` (checked by its manifest)."""
+    import os
+
+    from ..io.live_file import is_live
+    from ..io.native import _manifest, _open_archive, sniff
+
+    if not os.path.isfile(path):
+        return False
+    with open(path, "rb") as f:
+        if not sniff(f.read(256), path):
+            return False
+    try:
+        with _open_archive(path) as archive:
+            return is_live(_manifest(archive, path))
+    except InputError:
+        return False  # the ordinary path reports what is wrong
+
+
+def _run_live(args: argparse.Namespace) -> int:
+    """Replay the recorded ticks (no re-synchronising): the hub's output, with the stored
+    configuration unless --config is given, the flags on top of either."""
+    from ..fusion.warmup import warm_up
+    from ..io.live_file import read_live
+    from ..live.replay import replay_to, stored_config
+    from .compiling import CompileNote
+
+    path = args.inputs[0]
+    started = time.perf_counter()
+    data = read_live(path)
+    config = fusion_config(args, None if args.config else stored_config(data))
+    cal = read_calibration(args.calibration) if args.calibration else None
+    source = f"{args.config} and the flags" if args.config else "its stored configuration"
+    print(f"skelfuse fuse: {path} is a live recording: replaying the hub's "
+          f"{data.tick_times.size:,} ticks with the frames it chose (not re-synchronised), "
+          f"with {source} (flags override it)", file=sys.stderr)
+    warm_up(config, note=CompileNote("fuse"))
+    tally = replay_to(data, args.output, config, calibration=cal)
+    print(f"fused {len(data.cameras)} cameras into {tally.people} person(s): "
+          f"{tally.frames:,} of {tally.ticks:,} frames have an estimate ({config.rule.rule}, "
+          f"{config.filter.kind}); {time.perf_counter() - started:.1f} s: wrote "
+          f"{args.output}", file=report_stream(args.output))
     return EXIT_OK

@@ -28,7 +28,7 @@ from .config import (
     shown_bound,
 )
 
-__all__ = ["defaults_toml", "load_config"]
+__all__ = ["config_from_toml", "defaults_toml", "load_config"]
 
 
 _TABLES = {
@@ -74,6 +74,19 @@ def load_config(path: str | PathLike[str] | None = None) -> FusionConfig:
     except InputError as error:
         raise error.located(path) from None
     except (TypeError, ValueError) as error:
+        raise InputError(str(error), path) from None
+
+
+def config_from_toml(text: str, path: str | None = None) -> FusionConfig:
+    """The configuration a TOML text holds (as :func:`defaults_toml` writes it, or any part
+    of it), checked as :func:`load_config` checks a file; ``path`` names it in errors."""
+    try:
+        return _from_dict(tomllib.loads(text))
+    except tomllib.TOMLDecodeError as error:
+        raise InputError(f"not valid TOML: {error}", path) from None
+    except InputError as error:
+        raise error.located(path) from None
+    except (TypeError, ValueError, RecursionError) as error:
         raise InputError(str(error), path) from None
 
 

@@ -156,6 +156,11 @@ def _open_archive(path: str) -> zipfile.ZipFile:
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror}", path) from None
     except (zipfile.BadZipFile, NotImplementedError, ValueError, EOFError):
+        from .live_file import open_journal
+
+        journal = open_journal(path)  # a live recording whose recorder was killed
+        if journal is not None:
+            return journal
         raise InputError("truncated or damaged skelfuse recording (not a whole ZIP)",
                          path) from None
 
@@ -174,6 +179,11 @@ def _read(archive: zipfile.ZipFile, path: str) -> Recording:
     from ..model.calibration import Calibration
 
     manifest = _manifest(archive, path)
+    live = manifest.get("live")
+    if isinstance(live, dict) and live.get("layout") == "journal":
+        from .live_file import assemble
+
+        return assemble(archive, manifest, path).recording
     streams = []
     for k, entry in enumerate(manifest["cameras"]):
         if not isinstance(entry, dict):
@@ -224,7 +234,8 @@ def index(path: str, name: str | None = None, *, max_range: float = MAX_RANGE_M,
     path = fspath(path)
     with _open_archive(path) as archive:
         members = [info for info in archive.infolist() if info.filename.startswith("cameras/")]
-        if any(info.compress_type != zipfile.ZIP_STORED for info in members):
+        if (any(info.compress_type != zipfile.ZIP_STORED for info in members)
+                or not isinstance(archive, zipfile.ZipFile)):  # deflated, or a live journal
             return RecordingSource.from_recording(read_native(path))
         try:
             manifest = _manifest(archive, path)
