@@ -6,6 +6,9 @@
   inlets, the clock), so another transport could stand in for LSL.
 - :mod:`.lsl`: that interface over ``pylsl``, and the loopback-only configuration.
 - :mod:`.node`: ``skelfuse node`` (recordings replayed, a simulated rig, an Azure Kinect).
+- :mod:`.recorder`: ``--record OUT.skf``: every camera frame, the tick table and the fused
+  output, journalled to disk as they come (readable after a kill), a native file on close.
+- :mod:`.replay`: the exact replay of such a recording (``skelfuse fuse`` on it).
 - :mod:`.hub`: ``skelfuse live``: discovery, clock mapping, the deadline synchroniser, the
   fuser, and its sinks (fused LSL stream, CSV, WebSocket, recorder), with a status table.
 
