@@ -51,6 +51,11 @@ def test_what_a_node_writes_the_hub_reads_back():
     assert ids[0].tolist() == [1, -1]
     assert np.isnan(positions[0, 1]).all() and (states[0, 1] == 0).all()
     assert bad.tolist() == [0]
+    sample = encode(layout, CameraFrame(frame.positions, np.full((2, 25), 2, np.uint8),
+                                        np.array([1, 2])))
+    sample[layout.body_id[0]] = np.nan  # NaN, like 0, is an empty slot
+    _, states, ids, _ = decode(layout, sample[None])
+    assert ids[0].tolist() == [-1, 2] and (states[0, 0] == 0).all()
 
 
 def test_any_channel_order_units_and_the_azure_convention():

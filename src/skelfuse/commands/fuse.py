@@ -172,6 +172,7 @@ PARTICLE_FLAGS = {"particles": "count", "resampler": "resampler", "estimator": "
 FILTER_FLAGS = ("motion_model", "process_noise", "no_outliers")
 #: Configuration keys the flags set, to name the flag when a value is refused.
 FLAG_KEYS = {"filter.process_noise": "--process-noise", "association.max_people": "--max-people",
+             "filter.fixed_lag": "--fixed-lag",
              **{f"particles.{key}": f"--{dest.replace('_', '-')}"
                 for dest, key in PARTICLE_FLAGS.items()}}
 
@@ -206,7 +207,8 @@ def fusion_config(args: argparse.Namespace, base: FusionConfig | None = None):
     changes = {
         "filter": {k: v for k, v in (("kind", args.filter), ("motion", motion),
                                      ("smooth", args.smooth or None),
-                                     ("process_noise", args.process_noise)) if v is not None},
+                                     ("process_noise", args.process_noise),
+                                     ("fixed_lag", args.fixed_lag)) if v is not None},
         "rule": {"rule": args.rule} if args.rule else {},
         "constraints": {"enabled": False} if args.no_constraints else {},
         "outliers": {"enabled": False} if args.no_outliers else {},

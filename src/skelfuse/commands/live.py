@@ -30,6 +30,21 @@ def _checked(args: argparse.Namespace) -> None:
                          "one already")
 
 
+def _live_defaults(config, args: argparse.Namespace):
+    """Live reports each tick at once (``filter.fixed_lag`` 0): one frame of smoothing
+    would add a frame period to every sample's latency. A ``--fixed-lag`` flag or a
+    ``fixed_lag`` in the ``--config`` file says otherwise."""
+    import tomllib
+
+    if args.fixed_lag is not None:
+        return config
+    if args.config is not None:
+        with open(args.config, "rb") as file:
+            if "fixed_lag" in tomllib.load(file).get("filter", {}):
+                return config
+    return config.with_changes(filter={"fixed_lag": 0})
+
+
 def _status_display(as_json: bool):
     from ..live.status import status_json, status_table
 
@@ -59,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from .fuse import fusion_config
 
     _checked(args)
-    config = fusion_config(args)
+    config = _live_defaults(fusion_config(args), args)
     calibration = read_calibration(args.calibration) if args.calibration else None
     transport = LslTransport(args.lsl_config)
     sinks = [FusedStreamSink(transport, config.association.max_people)]
@@ -100,6 +115,14 @@ def run(args: argparse.Namespace) -> int:
 
     warm_up(config, note=CompileNote("live"))  # before any stream: the loop never waits on it
     hub.run()
+    summary = hub.summary()
+    if args.status_json:
+        print(status_json(summary), flush=True)
+    latency = summary["latency_ms"]
+    if latency["p50"] is not None:
+        print(f"skelfuse live: latency from a tick's time to its publication: median "
+              f"{latency['p50']:.1f} ms, 99th percentile {latency['p99']:.1f} ms; CPU "
+              f"{100 * summary['cpu']:.0f} % of one core", file=sys.stderr)
     print(f"skelfuse live: fused {hub.ticks:,} ticks, published {hub.published:,} frames",
           file=sys.stderr)
     return EXIT_OK

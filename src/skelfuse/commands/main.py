@@ -113,6 +113,10 @@ def _fusion_flags(parser: argparse.ArgumentParser) -> None:
                                            "extended-best-camera"])
     parser.add_argument("--process-noise", type=_finite, metavar="SCALE",
                         help="multiply every joint group's process noise (more: less lag)")
+    parser.add_argument("--fixed-lag", type=_integer, metavar="FRAMES",
+                        help="frames of latency spent on smoothing: 1 (fuse's default) "
+                        "smooths each tick with the next one's measurements, 0 (live's "
+                        "default) reports at once")
     parser.add_argument("--no-constraints", action="store_true", help="no bone-length constraints")
     parser.add_argument("--no-outliers", action="store_true", help="no innovation gating")
     parser.add_argument("--mirror", action="append", metavar="CAM", default=[],

@@ -13,7 +13,11 @@ from ..model.frames import CameraFrame
 from ..model.recording import CameraStream, Recording
 from ..model.skeletons import SkeletonDefinition
 
-__all__ = ["calibrate_frames", "stream_of"]
+__all__ = ["LIVE_CLOCK", "calibrate_frames", "on_live_clock", "stream_of"]
+
+#: ``Calibration.extra["clock"]`` of a calibration made live: its clock offsets are on the
+#: hub's clock (latency differences between the cameras), so the hub applies them.
+LIVE_CLOCK = "live"
 
 #: Fewer frames than this from a camera cannot calibrate it.
 MIN_FRAMES = 30
@@ -50,7 +54,25 @@ def calibrate_frames(collected: Mapping[str, Sequence[CameraFrame]],
         name = next(iter(usable))
         return Calibration({name: CameraCalibration(np.eye(4), 0.0, {"reference": True})},
                            extra={"method": "one camera: its frame is the world",
-                                  "reference": name})
+                                  "reference": name, "clock": LIVE_CLOCK})
     streams = [stream_of(name, skeletons[name], frames) for name, frames in usable.items()]
     source = RecordingSource.from_recording(Recording.from_streams(streams))
-    return calibrate_source(source, seconds=0)
+    calibration = calibrate_source(source, seconds=0)
+    calibration.extra["clock"] = LIVE_CLOCK
+    return calibration
+
+
+def on_live_clock(calibration: Calibration) -> tuple[Calibration, bool]:
+    """``calibration`` as the hub uses it, and whether that changed it: the clock offsets of
+    a calibration made from recordings describe those files' clocks, not live streams, whose
+    clocks LSL maps onto the hub's, so they are set to 0 (a live calibration's, marked
+    :data:`LIVE_CLOCK`, are kept)."""
+    if calibration.extra.get("clock") == LIVE_CLOCK or all(
+            c.time_offset == 0.0 for c in calibration.cameras.values()):
+        return calibration, False
+    cameras = {name: CameraCalibration(c.world_from_camera, 0.0, dict(c.extra))
+               for name, c in calibration.cameras.items()}
+    return Calibration(cameras, calibration.floor_normal, calibration.floor_d,
+                       {**calibration.extra, "clock": LIVE_CLOCK,
+                        "recorded_time_offsets": {n: c.time_offset for n, c in
+                                                  calibration.cameras.items()}}), True

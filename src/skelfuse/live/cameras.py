@@ -98,9 +98,11 @@ class HubCamera:
                 frame.positions, frame.states = map_joints(frame.positions, frame.states,
                                                            self.mapping)
         for frame in got:
-            tracked = frame.states[frame.body_ids >= 0]
-            share = float((tracked == 2).mean()) if tracked.size else math.nan
-            self._recent.append((now, frame.time, int((frame.body_ids >= 0).sum()), share))
+            bodies = int(np.count_nonzero(frame.body_ids >= 0))
+            tracked = int(np.count_nonzero(frame.states == 2))  # empty slots hold 0s
+            joints = bodies * frame.states.shape[1]
+            self._recent.append((now, frame.time, bodies,
+                                 tracked / joints if joints else math.nan))
         return got
 
     def check(self, now: float, stall: float = STALL) -> str | None:

@@ -45,9 +45,11 @@ from .transport import Found, Transport
 __all__ = ["Hub", "HubOptions"]
 
 #: Seconds between the loop's passes: a frame waits at most this long to be read.
-POLL = 0.003
+POLL = 0.010
 #: Seconds between deadline checks while no frame arrives.
 DUE_EVERY = 0.005
+#: Body slots of a camera the calibration names but the hub has not seen when it starts.
+UNSEEN_SLOTS = 6
 #: The name of the hub's fused stream, never taken for a camera unless named.
 FUSED_NAME = "skelfuse"
 #: Seconds between discovery passes.
@@ -152,6 +154,7 @@ class Hub:
         self.sync: Synchroniser | None = None
         self._warned: set[str] = set()
         self._index: dict[int, int] = {}  # id(frame) -> its index in the recording
+        self._slots: dict[str, int] = {}  # body slots per camera, fixed at the start
         self._first_camera: float | None = None
         self._collecting: dict[str, list[CameraFrame]] | None = None
         self._stop = threading.Event()
@@ -162,6 +165,7 @@ class Hub:
         self._cpu = (time.process_time(), time.perf_counter())
         self.cpu_share = 0.0
         self._gap = 0.0  # the longest pass of the loop since the last status, seconds
+        self._fusing_since: tuple[float, float] | None = None  # CPU and wall clock then
 
     # ----- the loop ---------------------------------------------------------------------
     def stop(self) -> None:
@@ -191,9 +195,9 @@ class Hub:
                 pushed = self._read(now)
                 self._maybe_start(now)
                 if self.sync is not None and (pushed or now >= due_check):
-                    # new frames may complete a tick; else only a deadline can pass
+                    # new frames may complete a tick; else only its deadline can pass
                     self._fuse(self.sync.due(now))
-                    due_check = now + DUE_EVERY
+                    due_check = max(self.sync.next_deadline, now + DUE_EVERY)
                 if now >= next_status:
                     next_status += 1.0
                     self._report(now)
@@ -331,7 +335,10 @@ class Hub:
             return
         if self.sync is None or name not in self.sync.cameras:
             return
+        slots = self._slots[name]
         for frame in frames:
+            if len(frame.body_ids) != slots:
+                _fit(frame, slots)
             if self.recorder is not None:
                 self._index[id(frame)] = self.recorder.frame(name, frame)
             self.sync.push(name, frame)
@@ -355,12 +362,26 @@ class Hub:
 
     def _start(self, names: list[str], seen: dict) -> None:
         from ..fusion.fuser import Fuser
+        from .calibrate import on_live_clock
+
+        self.calibration, changed = on_live_clock(self.calibration)
+        if changed:
+            self._note("clock-offsets", "the calibration's clock offsets are those of the "
+                       "recordings it came from; live, LSL maps the clocks: not applied")
 
         usual = Counter(s.name for s in seen.values()).most_common(1)[0][0]
         skeletons = [seen.get(n, get_skeleton(usual)) for n in names]
         self.fuser = Fuser(names, skeletons, self.calibration, self.options.config)
+        # a camera's frames come at least half its nominal period apart: a tick just past
+        # its newest frame needs no later one (see Synchroniser's spacing)
+        rates = {c.name: c.found.rate for c in self.cameras.values() if c.found.rate > 0}
+        spacing = {n: 0.5 / rates.get(n, self.options.rate) for n in names}
+        # matching tolerances from the nominal rates (half a period, what the synchroniser
+        # would learn from a regular camera, without relearning it at every frame)
+        periods = {n: 1.0 / rate for n, rate in rates.items() if n in names}
         self.sync = self.fuser.listen(rate=self.options.rate, deadline=self.options.deadline,
-                                      dead_after=max(self.options.stall, self.options.deadline))
+                                      dead_after=max(self.options.stall, self.options.deadline),
+                                      spacing=spacing, periods=periods)
         for camera in self.cameras.values():
             camera.mapping = self._mapping(camera)
         missing = [n for n in names if n not in seen]
@@ -372,10 +393,14 @@ class Hub:
             self._note("fusing", f"fusing {len(names)} cameras at {self.options.rate:g} Hz "
                        f"(deadline {1e3 * self.options.deadline:.0f} ms)", cameras=names,
                        missing=[])
+        # body slots per camera, fixed for the session (a camera not seen yet: up to six,
+        # what Kinect v2 and Azure Kinect track); frames are padded or cut to them
+        self._fusing_since = (time.process_time(), time.perf_counter())
+        found = {c.name: c.layout.n_slots for c in self.cameras.values()}
+        self._slots = {n: found.get(n, UNSEEN_SLOTS) for n in names}
         if self._make_recorder is not None:
-            slots = {c.name: c.layout.n_slots for c in self.cameras.values()}
             self.recorder = self._make_recorder(
-                [(n, s, slots.get(n, 6)) for n, s in zip(names, skeletons, strict=True)],
+                [(n, s, self._slots[n]) for n, s in zip(names, skeletons, strict=True)],
                 self.calibration, self.fuser.config, self.fuser.skeleton)
         for sink in self.sinks:
             sink.open(self.fuser.skeleton, rate=self.options.rate)
@@ -459,9 +484,43 @@ class Hub:
                                                 / self.options.calibrate_for)
         return {"time": now, "cameras": cameras, "fused": fused}
 
+    def summary(self) -> dict:
+        """The session in figures: ticks fused, frames published, the latency from a tick's
+        time to its publication (ms: median, 99th percentile, worst) and the share of one
+        core the hub used while fusing."""
+        latency = 1e3 * np.asarray(self.latencies)
+        cpu = None
+        if self._fusing_since is not None:
+            spent = time.process_time() - self._fusing_since[0]
+            wall = time.perf_counter() - self._fusing_since[1]
+            cpu = spent / wall if wall > 0 else None
+        figures = {"p50": None, "p99": None, "max": None}
+        if latency.size:
+            figures = {"p50": float(np.percentile(latency, 50)),
+                       "p99": float(np.percentile(latency, 99)), "max": float(latency.max())}
+        early = None if self.sync is None else self.sync.counts.early
+        return {"event": "summary", "ticks": self.ticks, "published": self.published,
+                "early": early,
+                "latency_ms": figures, "cpu": cpu,
+                "cameras": {c.name: dict(vars(c.counts)) for c in self.cameras.values()}}
+
     def _report(self, now: float) -> None:
         if self._status is not None:
             self._status(self.snapshot(now))
+
+
+def _fit(frame: CameraFrame, slots: int) -> None:
+    """Pad ``frame`` with empty body slots, or cut it, to ``slots`` (in place)."""
+    have = len(frame.body_ids)
+    if have > slots:
+        frame.positions, frame.states = frame.positions[:slots], frame.states[:slots]
+        frame.body_ids = frame.body_ids[:slots]
+        return
+    extra = slots - have
+    joints = frame.positions.shape[1]
+    frame.positions = np.concatenate([frame.positions, np.full((extra, joints, 3), np.nan)])
+    frame.states = np.concatenate([frame.states, np.zeros((extra, joints), np.uint8)])
+    frame.body_ids = np.concatenate([frame.body_ids, np.full(extra, -1, np.int64)])
 
 
 def _rss_mb() -> float | None:

@@ -17,6 +17,7 @@ import math
 import xml.etree.ElementTree as ElementTree
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -81,6 +82,16 @@ class StreamLayout:
     @property
     def n_slots(self) -> int:
         return len(self.slots)
+
+    @cached_property
+    def all_confidence(self) -> bool:
+        """Every joint of every slot has a confidence channel (the fast path of decode)."""
+        return bool((self.confidence >= 0).all())
+
+    @cached_property
+    def all_ids(self) -> bool:
+        """Every slot has a body id channel."""
+        return bool((self.body_id >= 0).all())
 
     @property
     def lag(self) -> float:
@@ -202,34 +213,36 @@ def decode(layout: StreamLayout, samples: np.ndarray
     padded = np.empty((n, layout.channels + 1))  # the last column, NaN, is index -1
     padded[:, :-1] = values
     padded[:, -1] = np.nan
-    positions = padded[:, layout.position] * layout.scale  # (n, S, J, 3)
-    finite = np.isfinite(positions)
-    present = finite.all(axis=3)
-    bad = np.isinf(values).sum(axis=1)
-    partly = finite.any(axis=3) != present  # a joint missing a coordinate is absent ...
-    if partly.any():  # ... and bad, unless an infinity (counted already) is why
-        nan = np.isnan(positions)
-        bad += (nan.any(axis=3) & ~nan.all(axis=3)).sum(axis=(1, 2))
+    positions = padded[:, layout.position]  # (n, S, J, 3)
+    positions *= layout.scale
+    missing = np.isnan(positions).sum(axis=3, dtype=np.int8)  # coordinates missing per joint
+    present = missing == 0
+    bad = np.zeros(n, np.int64)
+    if missing.sum() != 3 * np.count_nonzero(missing):  # a joint lacks one or two: bad
+        bad += (missing % 3 != 0).sum(axis=(1, 2))
+    if np.isinf(values).any():  # rare: the slow path
+        bad += np.isinf(values).sum(axis=1)
+        present &= np.isfinite(positions).all(axis=3)
     confidence = padded[:, layout.confidence]  # (n, S, J), NaN where not a channel
-    listed = layout.confidence >= 0
-    with np.errstate(invalid="ignore"):
-        level = (confidence >= CONFIDENCE_CUTS[0]).view(np.uint8) \
-            + (confidence >= CONFIDENCE_CUTS[1]).view(np.uint8)
-    unknown = listed & present & ~np.isfinite(confidence)
-    if unknown.any():
+    states = (confidence >= CONFIDENCE_CUTS[0]).view(np.uint8) \
+        + (confidence >= CONFIDENCE_CUTS[1]).view(np.uint8)
+    if not layout.all_confidence:
+        states = np.where(layout.confidence >= 0, states, np.uint8(2))
+    unknown = np.isnan(confidence) & present
+    if layout.all_confidence and unknown.any() or not layout.all_confidence and (
+            unknown := unknown & (layout.confidence >= 0)).any():
         bad += unknown.sum(axis=(1, 2))
         present &= ~unknown
-    states = np.where(listed, level, np.uint8(2))
     ids = padded[:, layout.body_id]  # (n, S)
-    has_id = layout.body_id >= 0
-    if not has_id.all():
-        ids = np.where(has_id, ids, np.arange(layout.n_slots, dtype=np.float64) + 1)
-    empty = ~present.any(axis=2) | ~np.isfinite(ids) | (ids == 0)
-    present &= ~empty[:, :, None]
+    if not layout.all_ids:
+        ids = np.where(layout.body_id >= 0, ids, np.arange(layout.n_slots, dtype=np.float64) + 1)
+    empty = ~present.any(axis=2) | ~(np.abs(ids) > 0) | np.isinf(ids)  # NaN or 0: empty
+    if empty.any():
+        present &= ~empty[:, :, None]
+        ids = np.where(empty, -1.0, ids)
     states[~present] = 0
     positions[~present] = np.nan
-    ids = np.where(empty, -1, np.nan_to_num(ids, nan=-1.0)).astype(np.int64)
-    return positions, states, ids, bad
+    return positions, states, ids.astype(np.int64), bad
 
 
 def frames(layout: StreamLayout, samples: np.ndarray, times: Sequence[float]

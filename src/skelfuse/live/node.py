@@ -122,18 +122,23 @@ def replay_cameras(recording: Recording, *, lag: float = 0.0, model: str = "repl
     return cameras
 
 
-def _schedule(streams: Sequence[CameraStream], loop: bool
+def _schedule(streams: Sequence[CameraStream], offsets: Sequence[float], loop: bool
               ) -> tuple[float, Iterator[tuple[float, int, int]]]:
-    """The span of one pass (seconds: the recording's first frame to its last, plus one
-    frame period) and ``(seconds since the recording's first frame, camera, frame)`` of
-    every frame of every camera in time order; with ``loop`` forever, pass after pass."""
-    start = min(float(s.timestamps[0]) for s in streams if s.n_frames)
-    end = max(float(s.timestamps[-1]) for s in streams if s.n_frames)
+    """When each frame was captured: the span of one pass (seconds: the recording's first
+    capture to its last, plus one frame period) and ``(seconds since the first capture,
+    camera, frame)`` of every frame of every camera in capture order; with ``loop``
+    forever, pass after pass. A camera's capture times are its timestamps plus its clock
+    offset (``offsets``, seconds: the recording's calibration), the world clock."""
+    start = min(float(s.timestamps[0]) + o for s, o in zip(streams, offsets, strict=True)
+                if s.n_frames)
+    end = max(float(s.timestamps[-1]) + o for s, o in zip(streams, offsets, strict=True)
+              if s.n_frames)
     periods = [np.median(np.diff(s.timestamps)) if s.n_frames > 1 else 1 / 30 for s in streams]
     span = end - start + float(min(periods))
 
     def frames(c: int, shift: float) -> Iterator[tuple[float, int, int]]:
-        return ((float(t) - start + shift, c, i) for i, t in enumerate(streams[c].timestamps))
+        first = offsets[c] - start + shift
+        return ((float(t) + first, c, i) for i, t in enumerate(streams[c].timestamps))
 
     def passes() -> Iterator[tuple[float, int, int]]:
         shift = 0.0
@@ -154,6 +159,11 @@ def replay(transport: Transport, recording: Recording, *, speed: float = 1.0,
     """Publish the cameras of ``recording`` (those named in ``cameras``; default all) and
     replay their frames at ``speed`` times their pace, for at most ``duration`` seconds or
     until ``stop()`` says so. Returns the frames pushed.
+
+    Frames go out when they were captured: at their timestamps put on the world clock by
+    the recording's calibration (its clock offsets), where it has one. Each is stamped
+    with the node's clock at that instant, as a live camera's would be, so the streams
+    need no clock offsets of their own (the hub ignores a recorded calibration's).
 
     Without ``loop`` the replay starts at once. With ``loop`` it runs pass after pass,
     anchored to the node's clock: pass k starts at clock k × the pass's length, and a node
@@ -179,7 +189,11 @@ def replay(transport: Transport, recording: Recording, *, speed: float = 1.0,
         announce(f"skelfuse node: publishing {camera.name!r} ({camera.skeleton}, "
                  f"{camera.slots} bodies, {camera.rate:.0f} Hz, source id "
                  f"{camera.source_id})")
-    span, schedule = _schedule(streams, loop)
+    calibration = recording.calibration
+    offsets = [calibration.cameras[s.name].time_offset
+               if calibration is not None and s.name in calibration.cameras else 0.0
+               for s in streams]
+    span, schedule = _schedule(streams, offsets, loop)
     now = transport.clock()
     origin = math.floor(now / (span / speed)) * span / speed if loop else now + 0.05
     announce(f"skelfuse node: origin {origin:.6f} (node clock of the recording's first frame)")

@@ -106,8 +106,9 @@ class _Camera:
     """One camera's held frames (ascending camera time, no two alike) and counters."""
 
     def __init__(self, name: str, offset: float, tolerance: float | None,
-                 fallback: float) -> None:
+                 fallback: float, spacing: float = 0.0) -> None:
         self.name = name
+        self.spacing = spacing
         self.offset = offset
         self.fixed = tolerance
         self.fallback = fallback  # learned tolerance before two frames: half a tick period
@@ -161,15 +162,37 @@ class _Camera:
         # latest held frame before that horizon is at or past every tick up to its time
         horizon = self.newest - reorder
         i = bisect_right(self.times, horizon, key=self.world)
-        return self.world(self.times[i - 1]) if i else -math.inf
+        reach = self.world(self.times[i - 1]) if i else -math.inf
+        if self.spacing and not reorder:
+            # the next frame comes at least `spacing` after the newest: a tick up to half
+            # that past the newest is no nearer to it (ties go to the earlier frame)
+            reach = max(reach, self.newest + 0.5 * self.spacing)
+        return reach
 
     def take(self, ticks: np.ndarray) -> list[CameraFrame | None]:
         """The frame standing for each of ``ticks`` (``(K,)`` s, world), by the shared rule."""
         if not self.times:
             return [None] * ticks.size
+        if ticks.size == 1:  # live, one tick at a time: the same rule without numpy's overhead
+            index = [self._nearest(float(ticks[0]))]
+            self.filled += index[0] != NO_FRAME
+            return [self.frames[index[0]] if index[0] != NO_FRAME else None]
         index = match_frames(np.array(self.times), ticks, self.offset, self.tolerance)
         self.filled += int((index != NO_FRAME).sum())
         return [self.frames[i] if i != NO_FRAME else None for i in index.tolist()]
+
+    def _nearest(self, tick: float) -> int:
+        """:func:`~skelfuse.sync.match.match_frames` for one tick (world time, seconds),
+        step for step: the held frame nearest to it, ties to the earlier, or NO_FRAME when
+        none lies within the tolerance."""
+        last = len(self.times) - 1
+        after = bisect_left(self.times, tick, key=self.world)  # first frame at or after it
+        before = min(max(after - 1, 0), last)
+        after = min(after, last)
+        gap_before = abs(tick - self.world(self.times[before]))
+        gap_after = abs(self.world(self.times[after]) - tick)
+        nearest, gap = (after, gap_after) if gap_after < gap_before else (before, gap_before)
+        return nearest if gap <= self.tolerance else NO_FRAME
 
     def trim(self, next_tick: float) -> None:
         """Forget frames no tick from ``next_tick`` (s, world) on can take."""
@@ -210,6 +233,13 @@ class Synchroniser:
         every camera has delivered: the most latency a slow or dead camera can add. For a tick
         to see every frame that belongs to it, the deadline must exceed a camera's delay plus
         its tolerance; a frame arriving later is dropped as late.
+    spacing:
+        Camera name -> seconds its consecutive frames are at least apart (half its frame
+        period is safe for a camera that keeps its rate); with frames in order (``reorder``
+        0) a tick up to half that past a camera's newest frame needs no later frame of it,
+        so it is handed out without waiting for the next (a rig whose cameras capture near
+        the tick times then waits for nobody). 0 or absent: wait for a frame at or past
+        the tick.
     reorder:
         Seconds by which a camera's own frames may arrive out of capture order (0: each
         camera's frames arrive in order, as over one LSL stream). A tick is handed out early
@@ -235,6 +265,7 @@ class Synchroniser:
         offsets: Mapping[str, float] | None = None,
         tolerances: Mapping[str, float] | None = None,
         periods: Mapping[str, float] | None = None,
+        spacing: Mapping[str, float] | None = None,
         deadline: float = DEADLINE,
         reorder: float = 0.0,
         dead_after: float | None = DEAD_AFTER,
@@ -262,13 +293,14 @@ class Synchroniser:
         tolerances = self._per_camera("tolerances", tolerances,
                                       lambda k, v: _at_least(k, v, 0.0))
         periods = self._per_camera("periods", periods, _positive)
+        spacing = self._per_camera("spacing", spacing, lambda k, v: _at_least(k, v, 0.0))
         self._state = {}
         for name in names:
             tolerance = tolerances.get(name)
             if tolerance is None and name in periods:
                 tolerance = 0.5 * periods[name]
             self._state[name] = _Camera(name, offsets.get(name, 0.0), tolerance,
-                                        0.5 * self.period)
+                                        0.5 * self.period, spacing.get(name, 0.0))
         self._first = math.inf  # world time of the earliest frame pushed
         self._start: float | None = None  # fixed when the first tick is handed out
         self._next = 0  # index of the next tick to hand out ...
@@ -352,6 +384,13 @@ class Synchroniser:
         """Counters so far (a snapshot)."""
         return SyncCounts(self._ticks, self._early,
                           {name: s.counts() for name, s in self._state.items()})
+
+    @property
+    def next_deadline(self) -> float:
+        """World time (seconds) by which :meth:`due` hands out the next tick whatever
+        arrives: its time plus the deadline; -inf before the first tick is handed out (the
+        grid has not started). Frames pushed may make it due sooner."""
+        return self._next_time + self.deadline
 
     @property
     def held(self) -> int:
