@@ -55,8 +55,8 @@ def _run(folder: Path, recording: Path, seconds: float, *flags: str) -> dict:
     skelfuse = [sys.executable, "-m", "skelfuse"]
     hub = subprocess.Popen([*skelfuse, "live", "--calibration", str(folder / "calibration.json"),
                             "--duration", str(seconds + 4), "--status-json", "--csv",
-                            str(folder / "live.csv"), *flags], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, env=env)
+                            str(folder / "live.csv"), *flags],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     time.sleep(3.0)  # the hub loads its kernels and starts looking
     node = subprocess.run([*skelfuse, "node", str(recording)], capture_output=True, text=True,
                           env=env, check=True)

@@ -228,9 +228,10 @@ def decode(layout: StreamLayout, samples: np.ndarray
         + (confidence >= CONFIDENCE_CUTS[1]).view(np.uint8)
     if not layout.all_confidence:
         states = np.where(layout.confidence >= 0, states, np.uint8(2))
-    unknown = np.isnan(confidence) & present
-    if layout.all_confidence and unknown.any() or not layout.all_confidence and (
-            unknown := unknown & (layout.confidence >= 0)).any():
+    unknown = np.isnan(confidence) & present  # a present joint whose confidence is NaN
+    if not layout.all_confidence:
+        unknown &= layout.confidence >= 0
+    if unknown.any():
         bad += unknown.sum(axis=(1, 2))
         present &= ~unknown
     ids = padded[:, layout.body_id]  # (n, S)
