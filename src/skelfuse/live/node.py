@@ -5,10 +5,12 @@ recordings at their own pace, a simulated rig, or an Azure Kinect through its SD
 sample is stamped with the node's clock at the frame's capture, less the sensor's known
 latency (which the description states as ``compensated_lag``).
 
-Replayed cameras keep their recorded timing relative to one another: the first frame of
-any camera goes out at the start, every later frame ``(t - t_first) / speed`` seconds
-after it, stamped with that scheduled instant (its capture time on the node's clock), not
-with the moment the push happened (which a busy machine delays).
+Replayed cameras keep their recorded timing: each frame goes out when it was captured (its
+timestamp on the world clock of the recording's calibration, where it has one) at ``speed``
+times the recorded pace, stamped with that scheduled instant on the node's clock (its
+capture time), not with the moment the push happened (which a busy machine delays). Looped
+replays are anchored to the node's clock, so separate node processes replaying cameras of
+one recording stay in step (see :func:`replay`).
 """
 
 from __future__ import annotations
