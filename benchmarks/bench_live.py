@@ -53,14 +53,18 @@ def _run(folder: Path, recording: Path, seconds: float, *flags: str) -> dict:
     node's origin."""
     env = {**os.environ, "LSLAPICFG": str(CONFIG)}
     skelfuse = [sys.executable, "-m", "skelfuse"]
-    hub = subprocess.Popen([*skelfuse, "live", "--calibration", str(folder / "calibration.json"),
-                            "--duration", str(seconds + 4), "--status-json", "--csv",
-                            str(folder / "live.csv"), *flags],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    out_path, err_path = folder / "hub.out", folder / "hub.err"
+    with open(out_path, "w") as out, open(err_path, "w") as err:  # files: never a full pipe
+        hub = subprocess.Popen([*skelfuse, "live", "--calibration",
+                                str(folder / "calibration.json"), "--duration",
+                                str(seconds + 4), "--status-json", "--csv",
+                                str(folder / "live.csv"), *flags],
+                               stdout=out, stderr=err, text=True, env=env)
     time.sleep(3.0)  # the hub loads its kernels and starts looking
     node = subprocess.run([*skelfuse, "node", str(recording)], capture_output=True, text=True,
                           env=env, check=True)
-    out, err = hub.communicate(timeout=seconds + 120)
+    hub.wait(timeout=seconds + 120)
+    out, err = out_path.read_text(), err_path.read_text()
     if hub.returncode != 0:
         raise SystemExit(f"the hub failed:\n{err}")
     origin = float(next(line for line in node.stderr.splitlines()
@@ -141,6 +145,10 @@ def main() -> None:
         live, offline = _accuracy(folder, recording, run["origin"], config)
         print(f"accuracy: live MPJPE {live:.1f} mm, skelfuse fuse on the same recording "
               f"{offline:.1f} mm: {live / offline:.3f} x (target <= 1.05 x)")
+        if not config:  # live reports at once; fuse smooths one frame unless told not to
+            _, same = _accuracy(folder, recording, run["origin"], ["--fixed-lag", "0"])
+            print(f"          skelfuse fuse --fixed-lag 0 (live's default) {same:.1f} mm: "
+                  f"{live / same:.3f} x")
 
 
 if __name__ == "__main__":

@@ -45,27 +45,28 @@ def _live_defaults(config, args: argparse.Namespace):
     return config.with_changes(filter={"fixed_lag": 0})
 
 
-def _status_display(as_json: bool):
+def _status_display(as_json: bool, console):
     from ..live.status import status_json, status_table
 
     shown = [0]
 
     def show(snapshot: dict) -> None:
         if as_json:
-            print(status_json(snapshot), flush=True)
+            console.out(status_json(snapshot))
         table = status_table(snapshot)
         if sys.stderr.isatty():
             up = f"\x1b[{shown[0]}F\x1b[J" if shown[0] else ""
-            print(up + table, file=sys.stderr, flush=True)
+            console.err(up + table)
             shown[0] = table.count("\n") + 1
         elif not as_json and int(snapshot["time"]) % 10 == 0:
-            print(table, file=sys.stderr, flush=True)  # a log gets it every ten seconds
+            console.err(table)  # a log gets it every ten seconds
 
     return show
 
 
 def run(args: argparse.Namespace) -> int:
     from ..io.calibration import read_calibration, write_calibration
+    from ..live.console import Console
     from ..live.fused_stream import FusedStreamSink
     from ..live.hub import Hub, HubOptions
     from ..live.lsl import LslTransport
@@ -91,30 +92,38 @@ def run(args: argparse.Namespace) -> int:
         def recorder(cameras, calibration, config, skeleton):
             return LiveRecorder(args.record, cameras, calibration, config, skeleton)
 
+    console = Console()
+
     def calibrated(result) -> None:
         quality = result.extra.get("quality", {})
-        print(f"skelfuse live: calibrated {len(result.cameras)} cameras (verdict "
-              f"{quality.get('verdict', 'n/a')})", file=sys.stderr, flush=True)
+        console.err(f"skelfuse live: calibrated {len(result.cameras)} cameras (verdict "
+                    f"{quality.get('verdict', 'n/a')})")
         if args.save_calibration:
             write_calibration(result, args.save_calibration)
-            print(f"skelfuse live: wrote {args.save_calibration}", file=sys.stderr, flush=True)
+            console.err(f"skelfuse live: wrote {args.save_calibration}")
+
+    def opened(sink) -> None:  # a network sink's address, once it serves
+        if getattr(sink, "url", None):
+            console.out(f"websocket: {sink.url}")
 
     options = HubOptions(calibration=calibration, cameras=args.camera, rate=args.rate,
                          deadline=args.deadline / 1e3, duration=args.duration,
                          stall=args.stall / 1e3, calibrate_for=args.calibrate_for,
                          config=config)
     hub = Hub(transport, options, sinks, recorder=recorder,
-              say=lambda text: print(f"skelfuse live: {text}", file=sys.stderr, flush=True),
-              status=_status_display(args.status_json), on_calibrated=calibrated,
-              events=(lambda event: print(status_json(event), flush=True))
-              if args.status_json else None)
+              say=lambda text: console.err(f"skelfuse live: {text}"),
+              status=_status_display(args.status_json, console), on_calibrated=calibrated,
+              events=(lambda event: console.out(status_json(event)))
+              if args.status_json else None, on_open=opened)
     on_stop_signals(hub.stop)
-    _announce_on_open(sinks)
     from ..fusion.warmup import warm_up
     from .compiling import CompileNote
 
     warm_up(config, note=CompileNote("live"))  # before any stream: the loop never waits on it
-    hub.run()
+    try:
+        hub.run()
+    finally:
+        console.close()
     summary = hub.summary()
     if args.status_json:
         print(status_json(summary), flush=True)
@@ -126,17 +135,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"skelfuse live: fused {hub.ticks:,} ticks, published {hub.published:,} frames",
           file=sys.stderr)
     return EXIT_OK
-
-
-def _announce_on_open(sinks) -> None:
-    """Print each network sink's address on stdout once it serves (``websocket: URL``)."""
-    for sink in sinks:
-        opened = sink.open
-
-        def open_and_say(skeleton, *, rate=None, _sink=sink, _open=opened):
-            _open(skeleton, rate=rate)
-            url = getattr(_sink, "url", None)
-            if url:
-                print(f"websocket: {url}", flush=True)
-
-        sink.open = open_and_say

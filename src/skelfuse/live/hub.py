@@ -135,19 +135,20 @@ class Hub:
     camera list, calibration, config and fused skeleton once they are known) records;
     ``say(text)`` reports events (one line each) and ``events(dict)`` gets them as data;
     ``status(snapshot)`` gets the status dict once a second; ``on_calibrated(calibration)``
-    is told of a live calibration.
+    is told of a live calibration, ``on_open(sink)`` of each sink once it is open.
     """
 
     def __init__(self, transport: Transport, options: HubOptions, sinks: Sequence[Sink] = (),
                  *, recorder=None, say: Callable[[str], None] | None = None,
                  status: Callable[[dict], None] | None = None,
                  events: Callable[[dict], None] | None = None,
-                 on_calibrated: Callable[[Calibration], None] | None = None) -> None:
+                 on_calibrated: Callable[[Calibration], None] | None = None,
+                 on_open: Callable[[Sink], None] | None = None) -> None:
         self.transport, self.options, self.sinks = transport, options, list(sinks)
         self._make_recorder, self.recorder = recorder, None
         self.say = say or (lambda text: None)
         self._status, self._events = status, events
-        self._on_calibrated = on_calibrated
+        self._on_calibrated, self._on_open = on_calibrated, on_open
         self.calibration = options.calibration
         self.cameras: dict[str, HubCamera] = {}  # by device key
         self.fuser = None
@@ -404,6 +405,8 @@ class Hub:
                 self.calibration, self.fuser.config, self.fuser.skeleton)
         for sink in self.sinks:
             sink.open(self.fuser.skeleton, rate=self.options.rate)
+            if self._on_open is not None:
+                self._on_open(sink)
 
     def _calibrate(self, now: float) -> None:
         """Collect every camera's frames for ``calibrate_for`` seconds, then calibrate."""
