@@ -155,12 +155,32 @@ def _outlet(pylsl, name: str, channels: list[dict], source: str, count: int | No
     return pylsl.StreamOutlet(info)
 
 
+def _camera_outlet(pylsl, name: str, source: str):
+    """An outlet described as skelfuse's node describes a one-body Kinect v2 camera; its
+    layout."""
+    from skelfuse.live.layout import describe, parse_layout
+
+    good = describe("kinect_v2", 1)
+    outlet = _outlet(pylsl, name, list(good.channels), source)
+    return outlet, parse_layout(good.xml(), good.channel_count, stream=name)
+
+
+def _push_for(hub, seconds: float, push) -> None:
+    """Call ``push(i)`` at 30 Hz for ``seconds`` or until the hub exits."""
+    end = time.monotonic() + seconds
+    i = 0
+    while time.monotonic() < end and hub.process.poll() is None:
+        push(i)
+        i += 1
+        time.sleep(1 / 30)
+
+
 def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_path):
     """No description, an unknown joint, a description that disagrees with the channel
     count, and a well-described camera sending NaN and infinities, beside a good node."""
     import pylsl
 
-    from skelfuse.live.layout import describe, encode, parse_layout
+    from skelfuse.live.layout import describe, encode
     from skelfuse.model.frames import CameraFrame
 
     nodes = _nodes(rig, "cam1")
@@ -171,30 +191,22 @@ def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_pat
         _outlet(pylsl, "short", list(good.channels)[:10], "t-short", good.channel_count),
     ]
     # cam2 of the calibration, but its values are NaN and infinite in places
-    info = pylsl.StreamInfo("cam2", "MoCap", good.channel_count, 30, pylsl.cf_float32, "t-nan")
-    listed = info.desc().append_child("channels")
-    for entry in good.channels:
-        channel = listed.append_child("channel")
-        for key, value in entry.items():
-            channel.append_child_value(key, value)
-    nan_outlet = pylsl.StreamOutlet(info)
-    layout = parse_layout(good.xml(), good.channel_count, stream="cam2")
+    nan_outlet, layout = _camera_outlet(pylsl, "cam2", "t-nan")
     stream = rig["recording"].cameras["cam2"]
+
+    def push(i):
+        frame = CameraFrame(stream.positions[i % stream.n_frames],
+                            stream.states[i % stream.n_frames], np.array([1]))
+        sample = encode(layout, frame)
+        sample[layout.position[0, 3, 0]] = np.inf
+        sample[layout.confidence[0, 4]] = np.nan
+        nan_outlet.push_sample(sample, pylsl.local_clock())
+        for outlet in outlets:
+            outlet.push_sample(np.zeros(outlet.channel_count, np.float32))
+
     hub = _hub(rig, tmp_path, 9)
     try:
-        end = time.monotonic() + 11
-        i = 0
-        while time.monotonic() < end and hub.process.poll() is None:
-            frame = CameraFrame(stream.positions[i % stream.n_frames],
-                                stream.states[i % stream.n_frames], np.array([1]))
-            sample = encode(layout, frame)
-            sample[layout.position[0, 3, 0]] = np.inf
-            sample[layout.confidence[0, 4]] = np.nan
-            nan_outlet.push_sample(sample, pylsl.local_clock())
-            for outlet in outlets:
-                outlet.push_sample(np.zeros(outlet.channel_count, np.float32))
-            i += 1
-            time.sleep(1 / 30)
+        _push_for(hub, 11, push)
         assert hub.finish(40) == 0, hub.stderr()
     finally:
         _stop(hub, nodes)
@@ -215,30 +227,21 @@ def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_pat
 def test_timestamps_far_off_the_hub_clock_are_dropped_and_counted(rig, tmp_path):
     import pylsl
 
-    from skelfuse.live.layout import describe, encode, parse_layout
+    from skelfuse.live.layout import encode
     from skelfuse.model.frames import CameraFrame
 
     nodes = _nodes(rig, "cam1")
-    good = describe("kinect_v2", 1)
-    info = pylsl.StreamInfo("cam3", "MoCap", good.channel_count, 30, pylsl.cf_float32, "t-off")
-    listed = info.desc().append_child("channels")
-    for entry in good.channels:
-        channel = listed.append_child("channel")
-        for key, value in entry.items():
-            channel.append_child_value(key, value)
-    outlet = pylsl.StreamOutlet(info)
-    layout = parse_layout(good.xml(), good.channel_count, stream="cam3")
+    outlet, layout = _camera_outlet(pylsl, "cam3", "t-off")
     stream = rig["recording"].cameras["cam3"]
+
+    def push(i):
+        frame = CameraFrame(stream.positions[i % stream.n_frames],
+                            stream.states[i % stream.n_frames], np.array([1]))
+        outlet.push_sample(encode(layout, frame), pylsl.local_clock() + 5.0)  # 5 s ahead
+
     hub = _hub(rig, tmp_path, 8)
     try:
-        end = time.monotonic() + 10
-        i = 0
-        while time.monotonic() < end and hub.process.poll() is None:
-            frame = CameraFrame(stream.positions[i % stream.n_frames],
-                                stream.states[i % stream.n_frames], np.array([1]))
-            outlet.push_sample(encode(layout, frame), pylsl.local_clock() + 5.0)  # 5 s ahead
-            i += 1
-            time.sleep(1 / 30)
+        _push_for(hub, 10, push)
         assert hub.finish(40) == 0, hub.stderr()
     finally:
         _stop(hub, nodes)

@@ -1,0 +1,111 @@
+"""The hub over a stand-in transport: the live parts need only the small interface of
+``skelfuse.live.transport``, so an in-memory network runs the node and the hub in one
+process, and what the hub published is what its recording replays to."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from skelfuse.live.hub import Hub, HubOptions
+from skelfuse.live.node import replay
+from skelfuse.live.transport import Found
+from skelfuse.sinks.memory import MemorySink
+
+
+class _Inlet:
+    def __init__(self, xml: str, samples: deque, channels: int) -> None:
+        self.xml, self._samples, self._channels = xml, samples, channels
+
+    def pull(self):
+        got = [self._samples.popleft() for _ in range(len(self._samples))]
+        if not got:
+            return np.empty((0, self._channels), np.float32), np.empty(0)
+        return np.stack([v for v, _ in got]), np.array([t for _, t in got])
+
+    def clock_offset(self):
+        return 0.0
+
+    def close(self) -> None:
+        pass
+
+
+class _Outlet:
+    def __init__(self, network, uid: str) -> None:
+        self.network, self.uid = network, uid
+
+    def push(self, sample, timestamp) -> None:
+        for samples in self.network.readers.get(self.uid, []):
+            samples.append((np.asarray(sample), float(timestamp)))
+
+    def close(self) -> None:
+        self.network.streams.pop(self.uid, None)
+
+
+class MemoryNetwork:
+    """A :class:`~skelfuse.live.transport.Transport` inside one process."""
+
+    def __init__(self) -> None:
+        self.streams: dict[str, tuple] = {}
+        self.readers: dict[str, list[deque]] = {}
+        self._lock = threading.Lock()
+
+    def clock(self) -> float:
+        return time.monotonic()
+
+    def outlet(self, name, source_id, description, rate):
+        with self._lock:
+            uid = f"uid-{len(self.streams)}-{name}"
+            self.streams[uid] = (name, source_id, description, rate)
+        return _Outlet(self, uid)
+
+    def discover(self):
+        with self._lock:
+            return [Found(name, source, uid, d.channel_count, rate, "memory", uid)
+                    for uid, (name, source, d, rate) in self.streams.items()]
+
+    def open(self, found):
+        name, source, description, rate = self.streams[found.uid]
+        samples: deque = deque(maxlen=1000)
+        self.readers.setdefault(found.uid, []).append(samples)
+        return _Inlet(description.xml(name, rate, source), samples, description.channel_count)
+
+
+def test_the_hub_runs_on_any_transport_and_its_recording_replays_exactly(tmp_path):
+    from skelfuse.fusion.config import FusionConfig
+    from skelfuse.live.recorder import LiveRecorder
+    from skelfuse.live.replay import replay as replay_recording
+    from skelfuse.sim.simulate import simulate
+
+    recording = simulate("cmu_131_01", "front-3", seed=0).recording
+    network = MemoryNetwork()
+    config = FusionConfig().with_changes(filter={"fixed_lag": 0})
+    memory = MemorySink()
+    frames = []
+    memory.write = lambda frame, _write=memory.write: (frames.append(frame), _write(frame))
+    path = tmp_path / "session.skf"
+
+    def recorder(cameras, calibration, config, skeleton):
+        return LiveRecorder(path, cameras, calibration, config, skeleton)
+
+    hub = Hub(network, HubOptions(calibration=recording.calibration, duration=6.0,
+                                  config=config), [memory], recorder=recorder)
+    node = threading.Thread(target=replay, args=(network, recording),
+                            kwargs={"duration": 5.0, "announce": lambda text: None},
+                            daemon=True)
+    node.start()
+    hub.run()
+    node.join(5)
+    assert hub.ticks > 100 and len(frames) == hub.published
+    assert sorted(c.name for c in hub.cameras.values()) == ["cam1", "cam2", "cam3"]
+    people = [len(f.person_ids) for f in frames if np.isfinite(f.positions).any()]
+    assert people and max(people) == 1
+    again = list(replay_recording(path))
+    assert len(again) == len(frames)
+    for live, replayed in zip(frames, again, strict=True):
+        assert live.time == replayed.time
+        np.testing.assert_array_equal(live.person_ids, replayed.person_ids)
+        np.testing.assert_array_equal(live.positions, replayed.positions)
