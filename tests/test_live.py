@@ -360,6 +360,8 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(rig, 
     finally:
         _stop(hub, nodes)
     assert 0 < progress[0] < 1
+    verdicts = [s["fused"].get("calibration_verdict") for s in hub.statuses()]
+    assert any(v and not v.startswith("not yet") for v in verdicts), verdicts  # running
     assert "calibrated 3 cameras" in hub.stderr()
     estimate, truth = read_calibration(saved), rig["recording"].calibration
     names = ["cam1", "cam2", "cam3"]

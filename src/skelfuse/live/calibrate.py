@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -13,7 +14,7 @@ from ..model.frames import CameraFrame
 from ..model.recording import CameraStream, Recording
 from ..model.skeletons import SkeletonDefinition
 
-__all__ = ["LIVE_CLOCK", "calibrate_frames", "on_live_clock", "stream_of"]
+__all__ = ["LIVE_CLOCK", "Collection", "calibrate_frames", "on_live_clock", "stream_of"]
 
 #: ``Calibration.extra["clock"]`` of a calibration made live: its clock offsets are on the
 #: hub's clock (latency differences between the cameras), so the hub applies them.
@@ -76,3 +77,57 @@ def on_live_clock(calibration: Calibration) -> tuple[Calibration, bool]:
                        {**calibration.extra, "clock": LIVE_CLOCK,
                         "recorded_time_offsets": {n: c.time_offset for n, c in
                                                   calibration.cameras.items()}}), True
+
+
+class Collection:
+    """The frames the hub collects while the user walks, for ``seconds`` from ``start``
+    (hub clock), with a trial calibration on what has come so far every ``trial_every``
+    seconds, in a thread of its own (the hub only collects meanwhile), so the status can
+    show the running verdict."""
+
+    def __init__(self, start: float, seconds: float, trial_every: float = 10.0) -> None:
+        self.start, self.seconds, self.trial_every = start, seconds, trial_every
+        self.frames: dict[str, list[CameraFrame]] = {}
+        self.verdict: str | None = None  # of the latest trial
+        self.residuals: dict[str, float] = {}  # pair -> median residual, mm
+        self._trial: threading.Thread | None = None
+        self._next_trial = start + trial_every
+
+    def add(self, camera: str, frames: Sequence[CameraFrame]) -> None:
+        self.frames.setdefault(camera, []).extend(frames)
+
+    def progress(self, now: float) -> float:
+        """Share of the collection done, 0 to 1."""
+        return min(1.0, (now - self.start) / self.seconds)
+
+    def done(self, now: float) -> bool:
+        return now - self.start >= self.seconds
+
+    def maybe_try(self, now: float, skeletons: Mapping[str, SkeletonDefinition]) -> None:
+        """Start a trial calibration when one is due and none runs."""
+        if now < self._next_trial or (self._trial is not None and self._trial.is_alive()):
+            return
+        self._next_trial = now + self.trial_every
+        snapshot = {name: list(frames) for name, frames in self.frames.items()}
+        self._trial = threading.Thread(target=self._try, args=(snapshot, dict(skeletons)),
+                                       name="skelfuse-calibration-trial", daemon=True)
+        self._trial.start()
+
+    def _try(self, frames, skeletons) -> None:
+        try:
+            quality = calibrate_frames(frames, skeletons).extra.get("quality", {})
+        except InputError as error:
+            self.verdict, self.residuals = f"not yet ({error.message})", {}
+            return
+        except Exception as error:  # a trial must never take the hub down
+            self.verdict, self.residuals = f"not yet ({type(error).__name__})", {}
+            return
+        self.verdict = quality.get("verdict", "n/a")
+        self.residuals = {pair: entry.get("median_mm") for pair, entry in
+                          quality.get("pairs", {}).items()}
+
+    def finish(self, skeletons: Mapping[str, SkeletonDefinition]) -> Calibration:
+        """The calibration of everything collected (waits for a trial still running)."""
+        if self._trial is not None:
+            self._trial.join()
+        return calibrate_frames(self.frames, skeletons)

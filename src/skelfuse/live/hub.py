@@ -157,7 +157,7 @@ class Hub:
         self._index: dict[int, int] = {}  # id(frame) -> its index in the recording
         self._slots: dict[str, int] = {}  # body slots per camera, fixed at the start
         self._first_camera: float | None = None
-        self._collecting: dict[str, list[CameraFrame]] | None = None
+        self._collecting = None  # a calibrate.Collection while the hub calibrates
         self._stop = threading.Event()
         self.ticks = 0
         self.published = 0
@@ -332,7 +332,7 @@ class Hub:
 
     def _take(self, name: str, frames: list[CameraFrame]) -> None:
         if self._collecting is not None:
-            self._collecting.setdefault(name, []).extend(frames)
+            self._collecting.add(name, frames)
             return
         if self.sync is None or name not in self.sync.cameras:
             return
@@ -409,25 +409,26 @@ class Hub:
                 self._on_open(sink)
 
     def _calibrate(self, now: float) -> None:
-        """Collect every camera's frames for ``calibrate_for`` seconds, then calibrate."""
+        """Collect every camera's frames for ``calibrate_for`` seconds (trial calibrations
+        meanwhile, for the running verdict), then calibrate."""
+        from .calibrate import Collection
+
+        skeletons = {c.name: c.layout.skeleton for c in self.cameras.values()}
         if self._collecting is None:
-            self._collecting = {}
-            self._collect_start = now
+            self._collecting = Collection(now, self.options.calibrate_for,
+                                          max(5.0, self.options.calibrate_for / 4))
             self._note("calibrating", f"calibrating: walk around where every camera sees "
                        f"you for {self.options.calibrate_for:g} s")
             return
-        if now - self._collect_start < self.options.calibrate_for:
+        if not self._collecting.done(now):
+            self._collecting.maybe_try(now, skeletons)
             return
-        from .calibrate import calibrate_frames
-
         collected, self._collecting = self._collecting, None
-        skeletons = {c.name: c.layout.skeleton for c in self.cameras.values()}
         try:
-            self.calibration = calibrate_frames(collected, skeletons)
+            self.calibration = collected.finish(skeletons)
         except InputError as error:
             self._note("calibration-failed", f"calibration failed: {error.message}; "
                        "collecting again", problem=error.message)
-            self._collecting, self._collect_start = {}, now
             return
         if self._on_calibrated is not None:
             self._on_calibrated(self.calibration)
@@ -483,8 +484,9 @@ class Hub:
                  "held": 0 if self.sync is None else self.sync.held, "rss_mb": _rss_mb()}
         self._gap = 0.0
         if self._collecting is not None:
-            fused["calibration_progress"] = min(1.0, (now - self._collect_start)
-                                                / self.options.calibrate_for)
+            fused["calibration_progress"] = self._collecting.progress(now)
+            fused["calibration_verdict"] = self._collecting.verdict
+            fused["calibration_residuals_mm"] = self._collecting.residuals
         return {"time": now, "cameras": cameras, "fused": fused}
 
     def summary(self) -> dict:

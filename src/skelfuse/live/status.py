@@ -32,6 +32,11 @@ def status_table(snapshot: dict) -> str:
             f"CPU {100 * f['cpu']:.0f} %")
     if "calibration_progress" in f:
         line += f", calibrating {100 * f['calibration_progress']:.0f} %"
+        if f.get("calibration_verdict"):
+            residuals = ", ".join(f"{pair} {mm} mm" for pair, mm in
+                                  (f.get("calibration_residuals_mm") or {}).items())
+            line += f" (so far: {f['calibration_verdict']}" + (f"; {residuals})"
+                                                               if residuals else ")")
     rows.append(line)
     return "\n".join(rows)
 
