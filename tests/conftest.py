@@ -17,9 +17,30 @@ import pytest
 from skelfuse.model.recording import CameraStream
 
 #: Every LSL use in the tests (this process, pytest-xdist workers, the nodes and hubs they
-#: start) discovers streams on loopback only: liblsl reads this before its first stream.
+#: start) discovers streams on loopback only, with the shipped configuration; each test
+#: process gets a session of its own (liblsl's SessionID), so tests in two xdist workers
+#: never see each other's streams. liblsl reads it before its first stream.
 LSL_CONFIG = Path(__file__).resolve().parents[1] / "src" / "skelfuse" / "data" / "lsl-loopback.cfg"
-os.environ["LSLAPICFG"] = str(LSL_CONFIG)
+
+
+def _own_lsl_session() -> str:
+    import atexit
+    import shutil
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix="skelfuse-lsl-")
+    atexit.register(shutil.rmtree, folder, True)
+    text = LSL_CONFIG.read_text(encoding="utf-8")
+    if "SessionID" not in text:
+        raise RuntimeError(f"{LSL_CONFIG} has no SessionID to make per process")
+    lines = [f"SessionID = skelfuse-test-{os.getpid()}" if line.startswith("SessionID")
+             else line for line in text.splitlines()]
+    path = os.path.join(folder, "lsl-loopback.cfg")
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+os.environ["LSLAPICFG"] = _own_lsl_session()
 
 #: ../shared/data beside the project root (CI lays it there, read-only).
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
