@@ -21,6 +21,7 @@ The recorder, when there is one, gets every frame as received and the tick table
 
 from __future__ import annotations
 
+import itertools
 import math
 import queue
 import threading
@@ -39,7 +40,7 @@ from ..model.skeletons import get_skeleton, joint_mapping
 from ..sinks.base import Sink
 from ..sync.synchroniser import MAX_FRAMES, Synchroniser
 from .cameras import STALL, HubCamera
-from .layout import parse_layout
+from .layout import StreamLayout, parse_layout
 from .transport import Found, Transport
 
 __all__ = ["Hub", "HubOptions"]
@@ -179,7 +180,6 @@ class Hub:
         clock = self.transport.clock
         discovery = _Discovery(self.transport, self._wanted)
         discovery.start()
-        self._discovery = discovery
         start = clock()
         end = math.inf if self.options.duration is None else start + self.options.duration
         next_status = start + 1.0
@@ -205,8 +205,8 @@ class Hub:
                 time.sleep(POLL)
             if self.sync is not None:
                 self._fuse(self.sync.flush())
-                if (last := self.fuser.flush()) is not None:
-                    self._publish(last)
+                if (final := self.fuser.flush()) is not None:
+                    self._publish(final)
         except BaseException as stopped:
             error = stopped
             raise
@@ -257,7 +257,7 @@ class Hub:
                 self._warn(f"open:{found.uid}", f"stream {found.name!r}: {problem}",
                            stream=found.name)
                 continue
-            refused = self._refusal(found, inlet)
+            refused, layout = self._refusal(found, inlet)
             if refused:
                 self._warn(f"refused:{found.uid}", refused, stream=found.name)
                 inlet.close()
@@ -267,7 +267,7 @@ class Hub:
                 old.inlet.close()
                 self._note("back", f"camera {found.name!r} is back (a new stream of the same "
                            "device)", camera=found.name)
-            camera = HubCamera(found.name, found, inlet, self._layout)
+            camera = HubCamera(found.name, found, inlet, layout)
             camera.mapping = self._mapping(camera)
             if old is not None:
                 camera.counts, camera.state = old.counts, "lost"
@@ -279,22 +279,23 @@ class Hub:
                            f"({camera.layout.skeleton.title}, {camera.layout.n_slots} bodies, "
                            f"{found.rate:g} Hz, on {found.host})", camera=found.name)
 
-    def _refusal(self, found: Found, inlet) -> str | None:
-        """Why ``found`` cannot join (None: it can); sets ``self._layout`` when it can."""
+    def _refusal(self, found: Found, inlet) -> tuple[str | None, StreamLayout | None]:
+        """Why ``found`` cannot join (None: it can), and its layout when it can."""
         old = self.cameras.get(found.key)
         if old is not None and old.state != "lost":
             return (f"stream {found.name!r} ({found.uid}) has the source id {found.key!r} of "
-                    f"camera {old.name!r}, which is live: refused (two streams of one device)")
+                    f"camera {old.name!r}, which is live: refused (two streams of one "
+                    "device)"), None
         if old is None and any(c.name == found.name for c in self.cameras.values()):
-            return f"a second stream named {found.name!r} (another device): refused"
+            return f"a second stream named {found.name!r} (another device): refused", None
         try:
-            self._layout = parse_layout(inlet.xml, found.channels, stream=found.name)
+            layout = parse_layout(inlet.xml, found.channels, stream=found.name)
         except InputError as error:
-            return f"{error.message}: ignored"
+            return f"{error.message}: ignored", None
         if self.calibration is not None and found.name not in self.calibration.cameras:
             return (f"camera {found.name!r} is not in the calibration "
-                    f"({', '.join(self.calibration.cameras)}): ignored")
-        return None
+                    f"({', '.join(self.calibration.cameras)}): ignored"), None
+        return None, layout
 
     def _mapping(self, camera: HubCamera):
         """A joint mapping when the running fuser expects another skeleton of this camera."""
@@ -474,7 +475,7 @@ class Hub:
                 summary["late"] = late[camera.name].late
                 summary["dropped"] = late[camera.name].dropped
             cameras.append(summary)
-        recent = [v for v in list(self.latencies)[-30:]]
+        recent = list(itertools.islice(reversed(self.latencies), 30))  # the last second
         phase = ("calibrating" if self._collecting is not None else
                  "fusing" if self.fuser is not None else "waiting")
         fused = {"phase": phase, "ticks": self.ticks, "published": self.published,
