@@ -118,3 +118,24 @@ def test_a_malformed_description_is_one_clear_error(xml, channels, problem):
     with pytest.raises(InputError, match=problem) as caught:
         parse_layout(xml, channels, stream="bad")
     assert "stream 'bad'" in str(caught.value) and "\n" not in str(caught.value)
+
+
+@pytest.mark.parametrize("argv, problem", [
+    (["live", "--rate", "0"], "--rate must be positive"),
+    (["live", "--deadline", "-5"], "--deadline must be positive"),
+    (["live", "--record", "x.csv"], "--record: name the file .skf"),
+    (["live", "--csv", "a.csv", "--record", "a.csv"], "name the file .skf"),
+    (["live", "--calibration", "/nonexistent/c.json"], "cannot read"),
+    (["live", "--lsl-config", "/nonexistent/lsl.cfg"], "no such liblsl configuration"),
+    (["live", "--filter", "holt", "--process-noise", "2"], "--filter holt does not use it"),
+    (["live", "--calibration", "c.json", "--save-calibration", "d.json"], "gives one"),
+    (["node"], "give recordings to replay, or --simulate, or --azure"),
+    (["node", "--simulate", "--rig", "bogus", "--duration", "1"], "unknown rig 'bogus'"),
+    (["node", "--azure"], "pip install 'skelfuse[azure]'"),
+])
+def test_the_live_commands_refuse_bad_values_in_one_line(argv, problem, capsys):
+    from skelfuse.commands.main import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert problem in err and "\n" not in err and "Traceback" not in err

@@ -4,6 +4,7 @@ display, until interrupted or ``--duration`` ends."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..errors import InputError
@@ -21,8 +22,14 @@ def _checked(args: argparse.Namespace) -> None:
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration must be positive, got {args.duration:g}")
     outputs = [o for o in (args.csv, args.record, args.save_calibration) if o]
-    for output in outputs:
+    for output, extension, flag in ((args.csv, ".csv", "--csv"),
+                                    (args.record, ".skf", "--record"),
+                                    (args.save_calibration, ".json", "--save-calibration")):
+        if output is None:
+            continue
         refuse_inputs(output, [args.calibration, args.config])
+        if os.path.splitext(output)[1].lower() != extension:
+            raise InputError(f"{flag}: name the file {extension}", output)
     if len(set(outputs)) != len(outputs):
         raise InputError("--csv, --record and --save-calibration must name different files")
     if args.save_calibration and args.calibration:
@@ -132,6 +139,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"skelfuse live: latency from a tick's time to its publication: median "
               f"{latency['p50']:.1f} ms, 99th percentile {latency['p99']:.1f} ms; CPU "
               f"{100 * summary['cpu']:.0f} % of one core", file=sys.stderr)
+    if not hub.cameras:
+        print("skelfuse live: no camera stream was found (is a node running? on another "
+              "machine, does discovery reach it? see --lsl-config); nothing was written",
+              file=sys.stderr)
+    elif hub.fuser is None:
+        print("skelfuse live: stopped before fusing began; nothing was written",
+              file=sys.stderr)
     print(f"skelfuse live: fused {hub.ticks:,} ticks, published {hub.published:,} frames",
           file=sys.stderr)
     return EXIT_OK
