@@ -52,10 +52,11 @@ def _live_defaults(config, args: argparse.Namespace):
     return config.with_changes(filter={"fixed_lag": 0})
 
 
-def _status_display(as_json: bool, console):
+def _status_display(as_json: bool, console, shown: list[int]):
+    """The once-a-second status: a JSON line on stdout with ``--status-json``; the table on
+    stderr, redrawn in place on a terminal (``shown[0]``: its lines on screen, 0 once an
+    event line has been printed below it), every ten seconds on a log."""
     from ..live.status import status_json, status_table
-
-    shown = [0]
 
     def show(snapshot: dict) -> None:
         if as_json:
@@ -100,6 +101,11 @@ def run(args: argparse.Namespace) -> int:
             return LiveRecorder(args.record, cameras, calibration, config, skeleton)
 
     console = Console()
+    shown = [0]  # lines of the status table on the terminal now
+
+    def say(text: str) -> None:
+        console.err(f"skelfuse live: {text}")
+        shown[0] = 0  # the table is no longer the last thing on screen: draw it afresh
 
     def calibrated(result) -> None:
         quality = result.extra.get("quality", {})
@@ -118,8 +124,8 @@ def run(args: argparse.Namespace) -> int:
                          stall=args.stall / 1e3, calibrate_for=args.calibrate_for,
                          config=config)
     hub = Hub(transport, options, sinks, recorder=recorder,
-              say=lambda text: console.err(f"skelfuse live: {text}"),
-              status=_status_display(args.status_json, console), on_calibrated=calibrated,
+              say=say, status=_status_display(args.status_json, console, shown),
+              on_calibrated=calibrated,
               events=(lambda event: console.out(status_json(event)))
               if args.status_json else None, on_open=opened)
     on_stop_signals(hub.stop)

@@ -340,6 +340,10 @@ class Hub:
         slots = self._slots[name]
         for frame in frames:
             if len(frame.body_ids) != slots:
+                if len(frame.body_ids) > slots and (frame.body_ids[slots:] >= 0).any():
+                    self._warn(f"slots:{name}", f"camera {name!r} reports more bodies than "
+                               f"the {slots} slots the session gave it: the others are left "
+                               "out", camera=name)
                 _fit(frame, slots)
             if self.recorder is not None:
                 self._index[id(frame)] = self.recorder.frame(name, frame)
