@@ -109,3 +109,62 @@ def test_the_hub_runs_on_any_transport_and_its_recording_replays_exactly(tmp_pat
         assert live.time == replayed.time
         np.testing.assert_array_equal(live.person_ids, replayed.person_ids)
         np.testing.assert_array_equal(live.positions, replayed.positions)
+
+
+def test_a_camera_that_joins_late_with_another_skeleton_is_mapped_and_fused():
+    """The hub starts with two of three calibrated cameras; the third arrives later as a
+    Kinect v1 stream of two body slots: its joints are carried onto the Kinect v2 skeleton
+    the session assumed for it, its frames padded to the session's slots, and it is fused."""
+    from skelfuse.fusion.config import FusionConfig
+    from skelfuse.live.node import NodeCamera, Publisher
+    from skelfuse.model.frames import CameraFrame
+    from skelfuse.model.skeletons import joint_mapping, map_joints
+    from skelfuse.sim.simulate import simulate
+
+    recording = simulate("cmu_131_01", "front-3", seed=0).recording
+    network = MemoryNetwork()
+    frames = []
+    memory = MemorySink()
+    memory.write = lambda frame, _write=memory.write: (frames.append(frame), _write(frame))
+    hub = Hub(network, HubOptions(calibration=recording.calibration, duration=5.0, wait=0.5,
+                                  config=FusionConfig().with_changes(filter={"fixed_lag": 0})),
+              [memory])
+    to_v1 = joint_mapping("kinect_v2", "kinect_v1")
+
+    def publish():
+        start = time.monotonic()
+        streams = {name: recording.cameras[name] for name in ("cam1", "cam2", "cam3")}
+        outlets = {name: Publisher(network, NodeCamera(name, f"dev-{name}", "kinect_v2", 1, 30))
+                   for name in ("cam1", "cam2")}
+        i = 0
+        while time.monotonic() - start < 4.5:
+            if i == 45:  # 1.5 s in: the third camera, a Kinect v1 with two slots
+                outlets["cam3"] = Publisher(network, NodeCamera("cam3", "dev-cam3",
+                                                                "kinect_v1", 2, 30))
+            for name, outlet in outlets.items():
+                s = streams[name]
+                k = i % s.n_frames
+                positions, states = s.positions[k], s.states[k]
+                ids = s.body_ids[k]
+                if name == "cam3":
+                    positions, states = map_joints(positions, states, to_v1)
+                    positions = np.concatenate([positions, np.full_like(positions, np.nan)])
+                    states = np.concatenate([states, np.zeros_like(states)])
+                    ids = np.array([ids[0], -1])
+                outlet.push(CameraFrame(positions, states, ids), network.clock())
+            i += 1
+            time.sleep(1 / 30)
+
+    node = threading.Thread(target=publish, daemon=True)
+    node.start()
+    hub.run()
+    node.join(5)
+    cameras = {c.name: c for c in hub.cameras.values()}
+    assert set(cameras) == {"cam1", "cam2", "cam3"}
+    assert hub.fuser.cameras == ["cam1", "cam2", "cam3"]
+    assert cameras["cam3"].layout.skeleton.name == "kinect_v1"
+    assert cameras["cam3"].mapping is not None  # v1 joints onto the session's Kinect v2
+    assert cameras["cam3"].counts.received > 60
+    filled = hub.sync.counts.cameras["cam3"].filled
+    assert filled > 60  # its frames stood for ticks
+    assert max(len(f.person_ids) for f in frames) == 1
