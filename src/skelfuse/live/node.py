@@ -208,9 +208,8 @@ def replay(transport: Transport, recording: Recording, *, speed: float = 1.0,
                 break
             if c not in publishers or due < now:  # not published, or before the start
                 continue
-            wait = due - transport.clock()
-            if wait > 0:
-                time.sleep(wait)
+            while (wait := due - transport.clock()) > 0 and not stop():
+                time.sleep(min(wait, 0.1))  # a gap in the recording still hears a stop
             if stop():
                 break
             s = streams[c]
