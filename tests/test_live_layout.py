@@ -139,3 +139,17 @@ def test_the_live_commands_refuse_bad_values_in_one_line(argv, problem, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert problem in err and "\n" not in err and "Traceback" not in err
+
+
+def test_a_websocket_port_in_use_is_refused_before_the_hub_starts(capsys):
+    import socket
+
+    from skelfuse.commands.main import main
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert main(["live", "--websocket", str(port), "--duration", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"--websocket {port}: cannot serve there" in err and "\n" not in err
