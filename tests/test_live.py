@@ -158,11 +158,10 @@ def _outlet(pylsl, name: str, channels: list[dict], source: str, count: int | No
 def _camera_outlet(pylsl, name: str, source: str):
     """An outlet described as skelfuse's node describes a one-body Kinect v2 camera; its
     layout."""
-    from skelfuse.live.layout import describe, parse_layout
+    from skelfuse.live.layout import describe
 
     good = describe("kinect_v2", 1)
-    outlet = _outlet(pylsl, name, list(good.channels), source)
-    return outlet, parse_layout(good.xml(), good.channel_count, stream=name)
+    return _outlet(pylsl, name, list(good.channels), source), good.layout(name)
 
 
 def _push_for(hub, seconds: float, push) -> None:

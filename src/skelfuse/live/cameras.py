@@ -18,7 +18,7 @@ import numpy as np
 
 from ..model.frames import CameraFrame
 from ..model.skeletons import JointMapping, map_joints
-from .layout import StreamLayout, frames
+from .layout import StreamLayout, decode
 from .transport import Found, Inlet
 
 __all__ = ["CLOCK_LIMIT", "STALL", "HubCamera"]
@@ -38,8 +38,6 @@ class Counts:
     received: int = 0
     off_clock: int = 0
     bad_values: int = 0
-    late: int = 0
-    dropped: int = 0
     lost: int = 0
     readmitted: int = 0
 
@@ -86,24 +84,25 @@ class HubCamera:
             self.counts.off_clock += len(stamps)
             return []
         self.last_sample = now
-        hub_times = stamps + (self.offset or 0.0)
+        hub_times = stamps + self.offset
         near = np.abs(hub_times - now) <= CLOCK_LIMIT
         self.counts.off_clock += int((~near).sum())
         if not near.any():
             return []
-        got, bad = frames(self.layout, values[near], hub_times[near])
+        positions, states, ids, bad = decode(self.layout, values[near])
+        hub_times = hub_times[near]
         self.counts.bad_values += int((bad > 0).sum())
-        if self.mapping is not None:
-            for frame in got:
-                frame.positions, frame.states = map_joints(frame.positions, frame.states,
-                                                           self.mapping)
-        for frame in got:
-            bodies = int(np.count_nonzero(frame.body_ids >= 0))
-            tracked = int(np.count_nonzero(frame.states == 2))  # empty slots hold 0s
-            joints = bodies * frame.states.shape[1]
-            self._recent.append((now, frame.time, bodies,
-                                 tracked / joints if joints else math.nan))
-        return got
+        if self.mapping is not None:  # the whole block at once
+            positions, states = map_joints(positions, states, self.mapping)
+        bodies = np.count_nonzero(ids >= 0, axis=1)
+        tracked = np.count_nonzero(states == 2, axis=(1, 2))  # empty slots hold 0s
+        joints = bodies * states.shape[2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            shares = np.where(joints > 0, tracked / joints, np.nan)
+        self._recent.extend(zip([now] * len(ids), hub_times.tolist(), bodies.tolist(),
+                                shares.tolist(), strict=True))
+        return [CameraFrame(positions[i], states[i], ids[i], float(hub_times[i]))
+                for i in range(len(ids))]
 
     def check(self, now: float, stall: float = STALL) -> str | None:
         """Update the state by ``now``; returns ``"lost"`` or ``"live"`` when it changes."""
@@ -134,5 +133,5 @@ class HubCamera:
             "bodies": recent[-1][2] if recent else 0,
             "tracked": float(np.mean(shares)) if shares else None,
             "offset_ms": None if self.offset is None else 1e3 * self.offset,
-            **{key: value for key, value in vars(self.counts).items()},
+            **vars(self.counts),
         }

@@ -10,7 +10,7 @@ import numpy as np
 from ..model.frames import CameraFrame, FusedFrame
 from ..model.skeletons import SkeletonDefinition
 from ..sinks.base import BaseSink
-from .layout import describe, encode, parse_layout
+from .layout import describe, encode
 from .transport import Transport
 
 __all__ = ["FusedStreamSink"]
@@ -32,8 +32,7 @@ class FusedStreamSink(BaseSink):
     def open(self, skeleton: SkeletonDefinition, *, rate: float | None = None) -> None:
         description = describe(skeleton, self.slots, manufacturer="skelfuse", model="hub",
                                coordinates="world")
-        self.layout = parse_layout(description.xml(self.name), description.channel_count,
-                                   stream=self.name)
+        self.layout = description.layout(self.name)
         self._outlet = self.transport.outlet(self.name, self.source_id, description,
                                              rate or 0.0)
         self._joints = skeleton.n_joints

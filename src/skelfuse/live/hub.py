@@ -475,9 +475,9 @@ class Hub:
         cameras = []
         for camera in self.cameras.values():
             summary = camera.summary(now)
-            if camera.name in late:
-                summary["late"] = late[camera.name].late
-                summary["dropped"] = late[camera.name].dropped
+            counts = late.get(camera.name)  # the synchroniser's: too late, or dropped
+            summary["late"] = 0 if counts is None else counts.late
+            summary["dropped"] = 0 if counts is None else counts.dropped
             cameras.append(summary)
         recent = list(itertools.islice(reversed(self.latencies), 30))  # the last second
         phase = ("calibrating" if self._collecting is not None else

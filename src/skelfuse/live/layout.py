@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ElementTree
-from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -246,15 +245,6 @@ def decode(layout: StreamLayout, samples: np.ndarray
     return positions, states, ids.astype(np.int64), bad
 
 
-def frames(layout: StreamLayout, samples: np.ndarray, times: Sequence[float]
-           ) -> tuple[list[CameraFrame], np.ndarray]:
-    """:func:`decode`, as one :class:`CameraFrame` per sample at ``times`` (seconds);
-    also returns ``bad`` ``(n,)``."""
-    positions, states, ids, bad = decode(layout, samples)
-    return [CameraFrame(positions[i], states[i], ids[i], float(times[i]))
-            for i in range(len(positions))], bad
-
-
 # ----- writing a description (the node's side) -----------------------------------------
 
 @dataclass(frozen=True)
@@ -276,6 +266,10 @@ class Description:
     @property
     def channel_count(self) -> int:
         return len(self.channels)
+
+    def layout(self, name: str = "camera") -> StreamLayout:
+        """The layout a reader makes of this description (what :func:`encode` needs)."""
+        return parse_layout(self.xml(name), self.channel_count, stream=name)
 
     def xml(self, name: str = "camera", rate: float = 30.0, source_id: str = "") -> str:
         """The full stream description as liblsl shows it (for tests and other

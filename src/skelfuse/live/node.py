@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..model.frames import CameraFrame
 from ..model.recording import CameraStream, Recording
-from .layout import describe, encode, parse_layout
+from .layout import describe, encode
 from .transport import Transport
 
 __all__ = ["NodeCamera", "Publisher", "replay", "replay_cameras"]
@@ -81,8 +81,7 @@ class Publisher:
         description = describe(camera.skeleton, camera.slots, manufacturer=camera.manufacturer,
                                model=camera.model, coordinates=camera.coordinates,
                                lag=camera.lag)
-        self.layout = parse_layout(description.xml(camera.name), description.channel_count,
-                                   stream=camera.name)
+        self.layout = description.layout(camera.name)
         self._outlet = transport.outlet(camera.name, camera.source_id, description,
                                         camera.rate)
         self._ids: dict[int, int] = {}
