@@ -62,28 +62,23 @@ def load_config(path: str | PathLike[str] | None = None) -> FusionConfig:
     if len(raw) > _MAX_CONFIG_BYTES:
         raise InputError("too large for a configuration file (over 1 MB): is it one?", path)
     try:
-        data = tomllib.loads(raw.removeprefix(b"\xef\xbb\xbf").decode("utf-8"))
+        text = raw.removeprefix(b"\xef\xbb\xbf").decode("utf-8")
     except UnicodeDecodeError:
         raise InputError("not a TOML file: it is not UTF-8 text", path) from None
-    except tomllib.TOMLDecodeError as error:
-        raise InputError(f"not valid TOML: {error}", path) from None
-    except RecursionError:
-        raise InputError("not valid TOML: nested too deeply", path) from None
-    try:
-        return _from_dict(data)
-    except InputError as error:
-        raise error.located(path) from None
-    except (TypeError, ValueError) as error:
-        raise InputError(str(error), path) from None
+    return config_from_toml(text, path)
 
 
 def config_from_toml(text: str, path: str | None = None) -> FusionConfig:
     """The configuration a TOML text holds (as :func:`defaults_toml` writes it, or any part
     of it), checked as :func:`load_config` checks a file; ``path`` names it in errors."""
     try:
-        return _from_dict(tomllib.loads(text))
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise InputError(f"not valid TOML: {error}", path) from None
+    except RecursionError:
+        raise InputError("not valid TOML: nested too deeply", path) from None
+    try:
+        return _from_dict(data)
     except InputError as error:
         raise error.located(path) from None
     except (TypeError, ValueError, RecursionError) as error:

@@ -105,16 +105,14 @@ class LiveRecorder:
         self.skeleton = get_skeleton(skeleton)
         self._camera = {name: c for c, name in enumerate(self.names)}
         self.frames_received = [0] * len(self.names)
-        self.ticks_recorded = self.fused_recorded = 0
         self._reset_pending()
         self._lock = threading.Lock()  # guards the pending lists and counters
-        self._write_lock = threading.Lock()  # one chunk written at a time
         self._error: BaseException | None = None
         self._closed = False
         entries = [{"name": n, "skeleton": s.name, "body_slots": b}
                    for n, s, b in zip(self.names, self._skeletons, self._slots, strict=True)]
         manifest = live_manifest(entries, calibration.to_json(), self.skeleton.name,
-                                 {**(metadata or {})})
+                                 dict(metadata or {}))
         self._writer = JournalWriter(self.path, manifest, defaults_toml(config))
         self._flush_every = float(flush_every)
         self._stop = threading.Event()
@@ -163,11 +161,11 @@ class LiveRecorder:
         if not math.isfinite(time):
             raise InputError(f"tick time is {time!r}; expected finite seconds")
         with self._lock:
-            if ((row < -1) | (row >= np.array(self.frames_received))).any():
+            if any(not -1 <= i < n for i, n in zip(row.tolist(), self.frames_received,
+                                                  strict=True)):
                 raise InputError(f"tick at {time!r} s names frames {row.tolist()}, but the "
                                  f"cameras have recorded {self.frames_received}")
             self._ticks.append((float(time), row))
-            self.ticks_recorded += 1
 
     def fused(self, frame: FusedFrame) -> None:
         """Record one fused frame the hub published: positions ``(N, J, 3)`` metres, world
@@ -182,7 +180,6 @@ class LiveRecorder:
                              f"got {positions.shape} and {ids.shape}")
         with self._lock:
             self._fused.append((float(frame.time), positions, ids))
-            self.fused_recorded += 1
 
     def close(self, error: BaseException | None = None) -> None:
         """Write what is left and turn the journal into the finished recording. ``error``
@@ -230,15 +227,15 @@ class LiveRecorder:
                 return
 
     def _flush(self) -> None:
-        with self._write_lock:
-            with self._lock:
-                frames, ticks, fused = self._frames, self._ticks, self._fused
-                self._reset_pending()
-            if not (ticks or fused or any(frames)):
-                return
-            self._writer.write_chunk([self._camera_arrays(c, f) for c, f in enumerate(frames)],
-                                     _tick_arrays(ticks, len(self.names)),
-                                     _fused_arrays(fused, self.skeleton.n_joints))
+        # only the writer thread flushes, and close() joins it before its own flush
+        with self._lock:
+            frames, ticks, fused = self._frames, self._ticks, self._fused
+            self._reset_pending()
+        if not (ticks or fused or any(frames)):
+            return
+        self._writer.write_chunk([self._camera_arrays(c, f) for c, f in enumerate(frames)],
+                                 _tick_arrays(ticks, len(self.names)),
+                                 _fused_arrays(fused, self.skeleton.n_joints))
 
     def _camera_arrays(self, c: int, frames: list[tuple]) -> dict[str, np.ndarray]:
         slots, joints = self._slots[c], self._skeletons[c].n_joints

@@ -67,7 +67,11 @@ def replay(source: LiveData | str | PathLike[str], config: FusionConfig | None =
         ``Fuser.flush()``'s.
     """
     data = _data(source)
-    fuser = replay_fuser(data, config, calibration)
+    return _stepped(data, replay_fuser(data, config, calibration))
+
+
+def _stepped(data: LiveData, fuser) -> Iterator[FusedFrame]:
+    """``fuser`` stepped through ``data``'s tick table (see :func:`replay`)."""
     # a camera that never sent a frame has no stream, and -1 in every tick
     streams = [data.recording.cameras.get(name) for name in data.cameras]
     chosen = data.chosen.tolist()
@@ -91,10 +95,10 @@ def replay_to(source: LiveData | str | PathLike[str], output: str | PathLike[str
     """Write the replay to the sink ``output`` names (a fused CSV), one frame at a time,
     as the hub's sink was written: the same bytes. Returns the counts."""
     data = _data(source)
-    fuser = replay_fuser(data, config, calibration)  # refuses a bad configuration early
+    fuser = replay_fuser(data, config, calibration)  # a bad configuration fails before the sink
     tally = Tally()
     with open_sink(output, fuser.skeleton) as sink:
-        for frame in replay(data, fuser.config, calibration=calibration):
+        for frame in _stepped(data, fuser):
             tally.add(frame)
             sink.write(frame)
     return tally
