@@ -32,15 +32,6 @@ def _checked(args: argparse.Namespace) -> None:
             raise InputError(f"{flag}: name the file {extension}", output)
     if len(set(outputs)) != len(outputs):
         raise InputError("--csv, --record and --save-calibration must name different files")
-    if args.websocket:  # the feed opens once fusion starts: say now if its port is taken
-        import socket
-
-        with socket.socket() as probe:
-            try:
-                probe.bind(("127.0.0.1", args.websocket))
-            except OSError as error:
-                raise InputError(f"--websocket {args.websocket}: cannot serve there "
-                                 f"({error.strerror or error})") from None
     if args.save_calibration and args.calibration:
         raise InputError("--save-calibration saves a live calibration; --calibration gives "
                          "one already")
@@ -101,7 +92,13 @@ def run(args: argparse.Namespace) -> int:
     if args.websocket is not None:
         from ..live.websocket import WebSocketSink
 
-        sinks.append(WebSocketSink(args.websocket))
+        feed = WebSocketSink(args.websocket)
+        try:  # the feed serves once fusion starts; a taken port is said now
+            feed.bind()
+        except OSError as error:
+            raise InputError(f"--websocket {args.websocket}: cannot serve there "
+                             f"({error.strerror or error})") from None
+        sinks.append(feed)
     recorder = None
     if args.record:
         from ..live.recorder import LiveRecorder

@@ -210,7 +210,8 @@ class WebSocketSink(BaseSink):
         self._clients: dict[int, _Client] = {}
         self._departed: list[ClientStats] = []
         self._handoff = threading.Lock()
-        self._latest: tuple[int, str] | None = None
+        self._latest: tuple[int, FusedFrame] | None = None
+        self._socket: socket.socket | None = None
         self._open = False
 
     @property
@@ -220,11 +221,22 @@ class WebSocketSink(BaseSink):
         return f"ws://{host}:{self.port}/"
 
     # ----- the caller's side ------------------------------------------------------------
+    def bind(self) -> None:
+        """Take the port now (an ``OSError`` if it cannot be had), to serve it once
+        :meth:`open` knows the skeleton: a caller that opens its sinks late (the live hub,
+        once fusion starts) learns at once that the port is taken. :meth:`open` binds if
+        this was not called; :meth:`close` lets the port go."""
+        if self._socket is None:
+            family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+            self._socket = socket.create_server((self.host, self.port), family=family)
+            self.port = self._socket.getsockname()[1]
+
     def open(self, skeleton: SkeletonDefinition, *, rate: float | None = None) -> None:
         """Start serving; returns once the port is bound (an ``OSError`` if it cannot be)."""
         if self._thread is not None:
             raise RuntimeError(f"WebSocketSink({self.port}) was opened before: a sink opens "
                                "once")
+        self.bind()
         self._hello = hello_message(skeleton, rate)
         self._loop = asyncio.new_event_loop()
         started, failure = threading.Event(), []
@@ -248,18 +260,20 @@ class WebSocketSink(BaseSink):
         tick, self.ticks = self.ticks, self.ticks + 1
         if not self._clients:  # nobody to serialise for
             return
-        message = frame_message(tick, frame)
-        with self._handoff:
+        with self._handoff:  # serialised by the loop, once, if it is still the newest then
             waiting = self._latest is not None
             if waiting:
                 self.coalesced += 1
-            self._latest = (tick, message)
+            self._latest = (tick, frame)
         if not waiting:  # one callback in the loop's queue at most, however busy it is
             self._loop.call_soon_threadsafe(self._distribute)
 
     def close(self, error: BaseException | None = None) -> None:
         """Close every connection (1001, going away) and stop the server's loop."""
         if not self._open:
+            if self._socket is not None and self._thread is None:  # bound, never served
+                self._socket.close()
+                self._socket = None
             return
         self._open = False
         stopping = asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop)
@@ -303,20 +317,21 @@ class WebSocketSink(BaseSink):
         self._runner = web.AppRunner(app, handle_signals=False, access_log=None,
                                      shutdown_timeout=1.0)
         await self._runner.setup()
-        site = web.TCPSite(self._runner, self.host, self.port)
+        site = web.SockSite(self._runner, self._socket)
         try:
             await site.start()
         except BaseException:
             await self._runner.cleanup()
             raise
-        self.port = site._server.sockets[0].getsockname()[1]
 
     def _distribute(self) -> None:
         with self._handoff:
             latest, self._latest = self._latest, None
         if latest is not None:
+            tick, frame = latest
+            message = frame_message(tick, frame)
             for client in self._clients.values():
-                client.offer(*latest)
+                client.offer(tick, message)
 
     async def _status(self, request: web.Request) -> web.Response:
         stats = [asdict(client.stats()) for client in self._clients.values()]
