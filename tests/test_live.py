@@ -338,7 +338,23 @@ def test_a_live_session_streams_records_and_fuse_reproduces_it(rig, tmp_path):
     assert (tmp_path / "again.csv").read_bytes() == live
 
 
-def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(rig, tmp_path):
+@pytest.fixture(scope="module")
+def walk(tmp_path_factory):
+    """30 s of unbroken walking seen by the front-3 rig, as one recording: a loop's wrap
+    (the person jumping back to the clip's start) inside the calibration window would be a
+    motion no camera saw, and one node publishing every camera keeps them in step."""
+    from skelfuse.io.native import write_native
+    from skelfuse.sim.chain import chain_motion
+    from skelfuse.sim.simulate import simulate
+
+    recording = simulate(chain_motion(["cmu_131_01"], 30.0, seed=1), "front-3",
+                         seed=0).recording
+    path = tmp_path_factory.mktemp("walk") / "walk.skf"
+    write_native(recording, path)
+    return {"skf": path, "recording": recording}
+
+
+def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(walk, tmp_path):
     """The live calibration (``skelfuse calibrate``'s method on what the hub collected)
     comes out near the rig's true poses, with the clocks already in step (LSL mapped them,
     the nodes replay in capture order), is saved, and the hub then fuses."""
@@ -346,7 +362,7 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(rig, 
     from skelfuse.model.geometry import invert, rotation_angle_deg
 
     saved = tmp_path / "live-calibration.json"
-    nodes = _nodes(rig, "cam1", "cam2", "cam3")
+    nodes = Command("node", walk["skf"])
     hub = Command("live", "--calibrate-for", 12, "--save-calibration", saved, "--duration", 22,
                   "--status-json", "--csv", tmp_path / "live.csv")
     try:
@@ -362,7 +378,7 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(rig, 
     verdicts = [s["fused"].get("calibration_verdict") for s in hub.statuses()]
     assert any(v and not v.startswith("not yet") for v in verdicts), verdicts  # running
     assert "calibrated 3 cameras" in hub.stderr()
-    estimate, truth = read_calibration(saved), rig["recording"].calibration
+    estimate, truth = read_calibration(saved), walk["recording"].calibration
     names = ["cam1", "cam2", "cam3"]
     for i, a in enumerate(names):
         for b in names[i + 1:]:
