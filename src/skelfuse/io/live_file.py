@@ -45,7 +45,8 @@ from . import native
 from .atomic import atomic_open
 
 __all__ = ["JOURNAL", "LIVE_VERSION", "JournalWriter", "LiveData", "assemble", "finalize",
-           "is_live", "live_manifest", "open_journal", "order_frames", "read_live"]
+           "is_journal", "is_live", "live_manifest", "open_journal", "order_frames",
+           "read_live"]
 
 logger = logging.getLogger(__name__)
 
@@ -237,6 +238,12 @@ def is_live(manifest: dict[str, Any]) -> bool:
     return isinstance(live, dict) and live.get("layout") in (JOURNAL, FINAL)
 
 
+def is_journal(manifest: dict[str, Any]) -> bool:
+    """``manifest`` is that of a live recording still being written (or never finished)."""
+    live = manifest.get("live")
+    return isinstance(live, dict) and live.get("layout") == JOURNAL
+
+
 def open_journal(path: str):
     """The members of a live journal whose recorder was killed (no central directory), as
     a :class:`~skelfuse.io.zip_recovery.RecoveredArchive`; None for any other file."""
@@ -251,7 +258,7 @@ def open_journal(path: str):
         return None
     if not isinstance(manifest, dict) or not is_live(manifest):
         return None
-    return archive if manifest["live"]["layout"] == JOURNAL else None
+    return archive if is_journal(manifest) else None
 
 
 def read_live(path: str | os.PathLike[str]) -> LiveData:
@@ -262,7 +269,7 @@ def read_live(path: str | os.PathLike[str]) -> LiveData:
         if not is_live(manifest):
             raise InputError("not a live recording (skelfuse live --record writes those)", path)
         try:
-            if manifest["live"]["layout"] == JOURNAL:
+            if is_journal(manifest):
                 return assemble(archive, manifest, path)
             recording = native._read(archive, path)
             ticks = {f: native._array(archive, f"live/ticks/{f}.npy", d, path)

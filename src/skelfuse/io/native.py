@@ -179,10 +179,9 @@ def _read(archive: zipfile.ZipFile, path: str) -> Recording:
     from ..model.calibration import Calibration
 
     manifest = _manifest(archive, path)
-    live = manifest.get("live")
-    if isinstance(live, dict) and live.get("layout") == "journal":
-        from .live_file import assemble
+    from .live_file import assemble, is_journal
 
+    if is_journal(manifest):
         return assemble(archive, manifest, path).recording
     streams = []
     for k, entry in enumerate(manifest["cameras"]):
