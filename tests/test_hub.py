@@ -168,3 +168,60 @@ def test_a_camera_that_joins_late_with_another_skeleton_is_mapped_and_fused():
     filled = hub.sync.counts.cameras["cam3"].filled
     assert filled > 60  # its frames stood for ticks
     assert max(len(f.person_ids) for f in frames) == 1
+
+
+def test_a_retune_reaches_the_running_fusion_keeps_its_tracks_and_replays(tmp_path):
+    """``Hub.retune`` from another thread (the viewer's): the next ticks are fused with the
+    new configuration by the same fuser (the person keeps the id), the hub says so, and
+    the recording replays to exactly what was published, the change at its tick."""
+    from skelfuse.fusion.config import FusionConfig
+    from skelfuse.live.recorder import LiveRecorder
+    from skelfuse.live.replay import replay as replay_recording
+    from skelfuse.sim.simulate import simulate
+
+    recording = simulate("cmu_131_01", "front-3", seed=0).recording
+    network = MemoryNetwork()
+    config = FusionConfig().with_changes(filter={"fixed_lag": 0})
+    retuned = config.with_changes(rule={"rule": "average"}, filter={"process_noise": 6.0})
+    frames, events, seen = [], [], []
+    memory = MemorySink()
+    memory.write = lambda frame, _write=memory.write: (frames.append(frame), _write(frame))
+    path = tmp_path / "session.skf"
+
+    def recorder(cameras, calibration, config, skeleton):
+        return LiveRecorder(path, cameras, calibration, config, skeleton)
+
+    hub = Hub(network, HubOptions(calibration=recording.calibration, duration=6.0,
+                                  config=config), [memory], recorder=recorder,
+              events=events.append, on_tick=lambda time_, frameset: seen.append(time_))
+    node = threading.Thread(target=replay, args=(network, recording),
+                            kwargs={"duration": 5.0, "announce": lambda text: None},
+                            daemon=True)
+
+    def tune():
+        while len(frames) < 60:
+            time.sleep(0.01)
+        hub.retune(retuned)
+
+    tuner = threading.Thread(target=tune, daemon=True)
+    node.start()
+    tuner.start()
+    hub.run()
+    fuser = hub.fuser
+    node.join(5)
+    tuner.join(5)
+    assert fuser.config == retuned
+    (event,) = [e for e in events if e["event"] == "retuned"]
+    assert 60 <= event["tick"] < hub.ticks - 30
+    assert len(seen) == hub.ticks  # the tick watcher saw every tick
+    ids = {int(i) for f in frames for i in f.person_ids}
+    assert len(ids) == 1  # one person, one track, through the change
+    again = list(replay_recording(path))
+    assert len(again) == len(frames)
+    for live, replayed in zip(frames, again, strict=True):
+        np.testing.assert_array_equal(live.positions, replayed.positions)
+    # the change mattered: replayed with the first configuration throughout, later frames differ
+    unchanged = list(replay_recording(path, config))
+    tail = slice(event["tick"] + 5, None)
+    assert any(not np.array_equal(a.positions, b.positions) for a, b in
+               zip(frames[tail], unchanged[tail], strict=True))

@@ -1,6 +1,6 @@
 """The package's layers: imports only go down (model ← io ← sync ← calibrate, sim ← fusion ←
-evaluation, sinks ← live ← commands), so each stage can be read, tested and reused without the
-ones above it."""
+evaluation, sinks ← live, viewer ← commands), so each stage can be read, tested and reused
+without the ones above it."""
 
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ LAYERS = {
     "evaluation": 6,
     "sinks": 6,
     "live": 7,
+    "viewer": 7,
     "commands": 8,
     "__main__": 9,  # python -m skelfuse: runs the command line
 }

@@ -26,7 +26,7 @@ from ..model.calibration import Calibration, CameraCalibration
 from ..model.recording import MAX_RANGE_M
 from .common import EXIT_OK, Note, check_output, progress, read_options, report_stream
 
-__all__ = ["FuseResult", "fuse_files", "fusion_config", "run"]
+__all__ = ["FuseResult", "fuse_files", "fusion_config", "resolve_calibration", "run"]
 
 
 @dataclass
@@ -80,6 +80,38 @@ class FuseResult:
         return f"{s['total']:.1f} s in all ({', '.join(parts)}; {rate:,.0f} frames/s)"
 
 
+def resolve_calibration(source, calibration: str | PathLike[str] | None, *,
+                        notify: Callable[[str | None], None] | None = None,
+                        seconds: float = 120.0) -> tuple[Calibration, bool]:
+    """The calibration for the cameras of ``source`` (a
+    :class:`~skelfuse.io.source.RecordingSource`) and whether it was computed here: from
+    the ``calibration`` file (every camera must be in it), else the inputs' own (a
+    simulated recording carries one), else from the skeletons (on at most ``seconds`` of
+    a longer recording; ``notify`` is told as it starts and ends), else, for one camera, its
+    own frame as the world."""
+    from ..calibrate.session import calibrate_source
+
+    notify = notify if notify is not None else (lambda text: None)
+    if calibration is not None:
+        cal = read_calibration(calibration)
+        path = fspath(calibration)
+        for name in source.camera_names:
+            cal.camera(name, path)
+        return cal, False
+    if source.calibration is not None:
+        return source.calibration, False
+    if len(source.cameras) > 1:
+        notify(f"no calibration given: calibrating {len(source.cameras)} cameras from the "
+               "skeletons first")
+        cal = calibrate_source(source, seconds=seconds)
+        notify(None)
+        return cal, True
+    name = source.camera_names[0]  # one camera: its frame is the world
+    return Calibration({name: CameraCalibration(np.eye(4), 0.0, {"reference": True})},
+                       extra={"method": "one camera: its frame is the world",
+                              "reference": name}), False
+
+
 def fuse_files(
     inputs: Sequence[str | PathLike[str]],
     output: str | PathLike[str],
@@ -106,7 +138,6 @@ def fuse_files(
     or ``-`` is the fused-skeleton CSV (INTERFACES.md): world frame, metres. A run that would
     write no estimate at all raises :class:`InputError` and writes nothing.
     """
-    from ..calibrate.session import calibrate_source
     from ..fusion.fuser import Fuser
     from ..fusion.warmup import warm_up
     from ..io.source import open_recording
@@ -121,25 +152,8 @@ def fuse_files(
             raise InputError(f"camera {stream.name!r} holds joint orientations only, no "
                              "positions: fuse the positions files", stream.metadata.get("path"))
     read = time.perf_counter()
-    calibrated_here = False
-    if calibration is not None:
-        cal = read_calibration(calibration)
-        path = fspath(calibration)
-        for name in source.camera_names:
-            cal.camera(name, path)
-    elif source.calibration is not None:
-        cal = source.calibration
-    elif len(source.cameras) > 1:
-        notify(f"no calibration given: calibrating {len(source.cameras)} cameras from the "
-               "skeletons first")
-        cal = calibrate_source(source, seconds=calibration_seconds)
-        notify(None)
-        calibrated_here = True
-    else:  # one camera: its frame is the world
-        name = source.camera_names[0]
-        cal = Calibration({name: CameraCalibration(np.eye(4), 0.0, {"reference": True})},
-                          extra={"method": "one camera: its frame is the world",
-                                 "reference": name})
+    cal, calibrated_here = resolve_calibration(source, calibration, notify=notify,
+                                               seconds=calibration_seconds)
     calibrated = time.perf_counter()
     fuser = Fuser(source.camera_names, [s.skeleton for s in source.streams()], cal, config)
     warm = warm_up(fuser.config, note=compile_note)  # compile time stays out of the fusing time
@@ -298,8 +312,13 @@ def _run_live(args: argparse.Namespace) -> int:
     print(f"skelfuse fuse: {path} is a live recording: replaying the hub's "
           f"{data.tick_times.size:,} ticks with the frames it chose (not re-synchronised), "
           f"with {source} (flags override it)", file=sys.stderr)
+    retuned = args.config is None and config == stored_config(data)
+    if data.retunes and not retuned:
+        print(f"skelfuse fuse: the configuration was changed {len(data.retunes)} time(s) "
+              "while the hub ran; with --config or flags the replay uses the one given "
+              "throughout", file=sys.stderr)
     warm_up(config, note=CompileNote("fuse"))
-    tally = replay_to(data, args.output, config, calibration=cal)
+    tally = replay_to(data, args.output, config, calibration=cal, retuned=retuned)
     print(f"fused {len(data.cameras)} cameras into {tally.people} person(s): "
           f"{tally.frames:,} of {tally.ticks:,} frames have an estimate ({config.rule.rule}, "
           f"{config.filter.kind}); {time.perf_counter() - started:.1f} s: wrote "

@@ -99,6 +99,15 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--websocket {args.websocket}: cannot serve there "
                              f"({error.strerror or error})") from None
         sinks.append(feed)
+    viewer = None
+    if args.viewer is not None:
+        from ..viewer.app import LiveViewer
+        from .view import open_server
+
+        viewer = LiveViewer(open_server(args.viewer, "--viewer"), config,
+                            retune=lambda changed: hub.retune(changed),
+                            screenshots=args.screenshots)
+        sinks.append(viewer)
     recorder = None
     if args.record:
         from ..live.recorder import LiveRecorder
@@ -122,26 +131,39 @@ def run(args: argparse.Namespace) -> int:
             console.err(f"skelfuse live: wrote {args.save_calibration}")
 
     def opened(sink) -> None:  # a network sink's address, once it serves
-        if getattr(sink, "url", None):
+        if sink is viewer:
+            viewer.attach(hub.fuser.cameras, hub.fuser.camera_skeletons, hub.calibration)
+        elif getattr(sink, "url", None):
             console.out(f"websocket: {sink.url}")
+
+    show = _status_display(args.status_json, console, shown)
+
+    def status(snapshot: dict) -> None:
+        show(snapshot)
+        if viewer is not None:
+            viewer.status(snapshot)
 
     options = HubOptions(calibration=calibration, cameras=args.camera, rate=args.rate,
                          deadline=args.deadline / 1e3, duration=args.duration,
                          stall=args.stall / 1e3, calibrate_for=args.calibrate_for,
                          config=config)
-    hub = Hub(transport, options, sinks, recorder=recorder,
-              say=say, status=_status_display(args.status_json, console, shown),
+    hub = Hub(transport, options, sinks, recorder=recorder, say=say, status=status,
               on_calibrated=calibrated,
               events=(lambda event: console.out(status_json(event)))
-              if args.status_json else None, on_open=opened)
+              if args.status_json else None, on_open=opened,
+              on_tick=None if viewer is None else viewer.tick)
     on_stop_signals(hub.stop)
     from ..fusion.warmup import warm_up
     from .compiling import CompileNote
 
     warm_up(config, note=CompileNote("live"))  # before any stream: the loop never waits on it
+    if viewer is not None:
+        console.out(f"viewer: {viewer.url}")
     try:
         hub.run()
     finally:
+        if viewer is not None:
+            viewer.stop()
         console.close()
     summary = hub.summary()
     if args.status_json:

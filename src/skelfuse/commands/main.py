@@ -215,9 +215,42 @@ def _live_parsers(commands) -> None:
                       help="serve a WebSocket JSON feed on 127.0.0.1:PORT (0: any free)")
     live.add_argument("--status-json", action="store_true",
                       help="print the status as one JSON line a second on stdout")
+    live.add_argument("--viewer", type=_whole(0, 65535), nargs="?", const=0, metavar="PORT",
+                      help="serve the browser viewer on 127.0.0.1:PORT (default: any free "
+                      "port; pip install 'skelfuse[viewer]')")
+    _screenshot_flag(live)
     _fusion_flags(live)
     _lsl_flag(live)
     live.set_defaults(run="live", smooth=False)
+
+
+def _screenshot_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--screenshots", default=".", metavar="DIR",
+                        help="the viewer's screenshot button writes PNGs here (default: the "
+                        "current folder)")
+
+
+def _view_parser(commands) -> None:
+    """``skelfuse view`` (INTERFACES.md, "Viewer")."""
+    view = commands.add_parser(
+        "view", help="see a recording in 3D in the browser, fused as it plays",
+        description="Serve the browser viewer on 127.0.0.1 for a recording: each camera's "
+        "skeletons, the fused people (fused as it plays, retunable from the page), the ground "
+        "truth where the recording has one, the camera frusta; play, pause, speed, steps, "
+        "scrubbing and a loop range. Prints 'viewer: URL' and runs until interrupted. "
+        "pip install 'skelfuse[viewer]'.")
+    view.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
+    view.add_argument("--calibration", metavar="CALIB.json")
+    view.add_argument("--fused", metavar="FUSED.csv",
+                      help="show this fused result instead of fusing here")
+    view.add_argument("--port", type=_whole(0, 65535), default=0,
+                      help="serve on 127.0.0.1:PORT (default 0: any free port)")
+    view.add_argument("--duration", type=_finite, metavar="S", help="stop after S seconds")
+    _screenshot_flag(view)
+    _fusion_flags(view)
+    _sample_flag(view)
+    _reading(view)
+    view.set_defaults(run="view", smooth=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -336,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     config.set_defaults(run="config")
 
     _live_parsers(commands)
+    _view_parser(commands)
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",

@@ -11,6 +11,7 @@ baselines' smoothing) is :mod:`skelfuse.fusion.offline`.
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,10 +34,20 @@ from .observe import (
 )
 from .offline import FusedChunk, PoseCollector, PostProcess
 
-__all__ = ["CHUNK_BYTES", "FusedFrame", "Fuser", "fuse_recording"]
+__all__ = ["CHUNK_BYTES", "Checkpoint", "FusedFrame", "Fuser", "fuse_recording"]
 
 #: Offline, ticks are fused in chunks of about this many bytes of observations and output.
 CHUNK_BYTES = 24 * 2**20
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A fuser's whole running state at one moment (:meth:`Fuser.checkpoint`): the filter
+    state, the tick held for the fixed lag and the configuration."""
+
+    state: object
+    online: PostProcess
+    config: FusionConfig
 
 
 class Fuser:
@@ -110,9 +121,30 @@ class Fuser:
         else:
             self._online.config = config
 
+    def checkpoint(self) -> Checkpoint:
+        """A copy of everything the next tick depends on; :meth:`restore` goes back to it
+        (a viewer re-fusing a recording from the frame being looked at)."""
+        return Checkpoint(state.copy_state(self._state), self._online.copy(), self.config)
+
+    def restore(self, checkpoint: Checkpoint) -> None:
+        """Go back to ``checkpoint`` (taken from this fuser): the next tick is fused as it
+        was after the checkpoint's tick, with its configuration. The checkpoint stays
+        usable."""
+        if checkpoint.config != self.config:
+            self.config = checkpoint.config
+            self._topology, self._params = state.kernel_inputs(self.skeleton, self.config)
+        self._state = state.copy_state(checkpoint.state)
+        self._online = checkpoint.online.copy()
+
     def learned_bone_lengths(self) -> dict[int, np.ndarray]:
         """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
         return state.learned_bone_lengths(self._state)
+
+    def mirrored_shares(self) -> dict[str, float | None]:
+        """Camera -> the share of the people it reports now whose left and right it has
+        swapped (a camera behind them); None where it reports nobody."""
+        return dict(zip(self.cameras, state.mirrored_shares(self._state, len(self.cameras)),
+                        strict=True))
 
     def rescued_share(self) -> float:
         """Particle filter: the share of measured joint updates since the last reset whose
@@ -130,11 +162,25 @@ class Fuser:
         last. The same post-processing as :meth:`run` (the lag, the Holt and One Euro
         baselines), so a session of steps gives exactly what ``run`` gives."""
         raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
-        prepared = observations(raw, self.calibration, self.skeleton, self.config)
-        out, out_ids, lagged, lagged_ids, stored = self._advance(prepared, store=False)
-        ready = list(self._online.push(prepared.tick_times, out, out_ids, lagged, lagged_ids,
-                                       stored))
+        ready = list(self._fuse_block(raw, self._online, store=False))
         return _frame(ready[0]) if ready else None
+
+    def advance(self, streams: Sequence, ticks: np.ndarray, offsets: Sequence[float],
+                tolerances: Sequence[float] | None = None) -> list[FusedChunk]:
+        """Fuse the ticks ``ticks`` (``(K,)`` seconds, world clock, a run of a recording's
+        :func:`~skelfuse.sync.grid.tick_grid`) of ``streams`` (camera streams in the fuser's
+        camera order; ``offsets`` their clock offsets) and go on from there: the online
+        path (what :meth:`step` does a tick at a time, the fixed lag included), a chunk of
+        ticks per call. Returns the chunks now final: with the lag, the tick before the
+        first and all but the last."""
+        raw = frames_for_ticks(streams, ticks, offsets, tolerances)
+        return list(self._fuse_block(raw, self._online, store=False))
+
+    def _fuse_block(self, raw, post: PostProcess, store: bool) -> Iterator[FusedChunk]:
+        """The stages after sync for a block of framesets, through ``post``."""
+        prepared = observations(raw, self.calibration, self.skeleton, self.config)
+        out, out_ids, lagged, lagged_ids, stored = self._advance(prepared, store=store)
+        yield from post.push(prepared.tick_times, out, out_ids, lagged, lagged_ids, stored)
 
     def listen(self, **options) -> Synchroniser:
         """Start taking camera frames one at a time (:meth:`push`, :meth:`poll`): a
@@ -218,10 +264,7 @@ class Fuser:
         for start in range(0, ticks.size, size):
             part = ticks[start:start + size]
             raw = frames_for_ticks(streams, part, offsets)
-            prepared = observations(raw, self.calibration, self.skeleton, self.config)
-            out, out_ids, lagged, lagged_ids, stored = self._advance(prepared,
-                                                                     store=post.smooth)
-            yield from post.push(part, out, out_ids, lagged, lagged_ids, stored)
+            yield from self._fuse_block(raw, post, store=post.smooth)
             if progress is not None:
                 progress(start + part.size, ticks.size)
         yield from post.flush()

@@ -21,6 +21,7 @@ without ``--smooth``, recordings of any length do.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterator
 
 import numpy as np
@@ -88,6 +89,20 @@ class PostProcess:
         if self._held is not None:
             held, self._held = self._held, None
             yield self._finish(held)
+
+    def copy(self) -> PostProcess:
+        """An independent copy (the tick held for the lag and the baselines' state
+        included), to go back to later."""
+        twin = copy.copy(self)
+        held = self._held
+        twin._held = None if held is None else FusedChunk(held.times.copy(),
+                                                          held.positions.copy(),
+                                                          held.ids.copy())
+        twin._window = list(self._window)
+        if self.baseline is not None:  # its state is replaced at each step, never changed
+            twin.baseline = copy.copy(self.baseline)
+            twin.baseline.order = copy.deepcopy(self.baseline.order)
+        return twin
 
     def _finish(self, chunk: FusedChunk) -> FusedChunk:
         if self.baseline is not None:

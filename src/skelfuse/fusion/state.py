@@ -44,8 +44,9 @@ from .kernel.types import (
 )
 from .observe import Observations
 
-__all__ = ["KernelState", "advance", "allocate", "kernel_inputs", "learned_bone_lengths",
-           "needed_bytes", "rescued_share", "retune"]
+__all__ = ["KernelState", "advance", "allocate", "copy_state", "kernel_inputs",
+           "learned_bone_lengths", "mirrored_shares", "needed_bytes", "rescued_share",
+           "retune"]
 
 #: The filter kinds that estimate nothing themselves: the kernel fuses each tick's reports
 #: and (for Holt and One Euro) the baselines smooth them afterwards.
@@ -238,6 +239,23 @@ def retune(old_state: KernelState, old: FusionConfig, new: FusionConfig,
     return state
 
 
+def copy_state(state: KernelState) -> KernelState:
+    """An independent copy of ``state`` (every array copied; the compiled entry point
+    shared, the one-tick output buffers not): the state to go back to, for a viewer that
+    re-fuses a recording from a frame on."""
+
+    def copied(value):
+        if isinstance(value, np.ndarray):
+            return value.copy()
+        if isinstance(value, tuple) and hasattr(value, "_fields"):  # a NamedTuple of arrays
+            return type(value)(*(copied(v) for v in value))
+        return value
+
+    return KernelState(copied(state.tracks), copied(state.people), copied(state.labels),
+                       copied(state.bones), copied(state.lag), copied(state.clouds),
+                       copied(state.work), entry=state.entry, one_tick=None)
+
+
 def _restart_velocities(state: KernelState, config: FusionConfig) -> None:
     """A new motion model: every velocity starts at rest, uncorrelated with its position,
     with the starting velocity spread (none under the zero-velocity model)."""
@@ -257,6 +275,21 @@ def learned_bone_lengths(state: KernelState) -> dict[int, np.ndarray]:
     people = state.people
     return {int(people.person_ids[p]): state.bones.learned[p].copy()
             for p in np.flatnonzero(people.alive)}
+
+
+def mirrored_shares(state: KernelState, n_cameras: int) -> list[float | None]:
+    """Per camera, the share of the people it reports now whose left and right it has
+    swapped (most of their mirror pairs relabelled: it sees their back); None for a camera
+    that reports nobody."""
+    people, flags = state.people, state.labels.flags
+    shares: list[float | None] = []
+    for c in range(n_cameras):
+        seen = people.alive & (people.assoc[:, c] >= 0)
+        if not seen.any() or flags.shape[2] == 0:
+            shares.append(None)
+            continue
+        shares.append(float((flags[seen, c].mean(axis=1) > 0.5).mean()))
+    return shares
 
 
 def rescued_share(state: KernelState) -> float:

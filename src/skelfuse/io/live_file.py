@@ -14,6 +14,10 @@ Members of a live recording, beside the native ones (``K`` ticks, ``C`` cameras,
 frames, ``N`` fused people summed over them, ``J`` joints of the fused skeleton)::
 
     live/config.toml            the fusion configuration (TOML, skelfuse fuse --config)
+    live/retunes.json           the changes made to it while the hub ran (the viewer's
+                                tuning): ``[[tick, TOML], ...]``, each in force from that
+                                tick's index on (absent: none; the journal keeps them in
+                                each chunk's ``end.json``)
     live/ticks/times.npy        (K,)      float64 s, world clock
     live/ticks/chosen.npy       (K, C)    int64 index of the frame that stood for the tick
                                           in each camera's stream, -1 for none
@@ -25,6 +29,7 @@ frames, ``N`` fused people summed over them, ``J`` joints of the fused skeleton)
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import io
 import json
@@ -53,6 +58,7 @@ logger = logging.getLogger(__name__)
 LIVE_VERSION = 1
 JOURNAL, FINAL = "journal", "final"
 CONFIG = "live/config.toml"
+RETUNES = "live/retunes.json"
 CAMERA_FIELDS = dict(native._CAMERA_ARRAYS)
 TICK_FIELDS = {"times": np.float64, "chosen": np.int64}
 FUSED_FIELDS = {"times": np.float64, "counts": np.int64, "person_ids": np.int64,
@@ -108,10 +114,12 @@ class JournalWriter:
         self._append([(native.MANIFEST, text), (CONFIG, config_toml.encode())])
 
     def write_chunk(self, cameras: list[dict[str, np.ndarray]], ticks: dict[str, np.ndarray],
-                    fused: dict[str, np.ndarray]) -> None:
+                    fused: dict[str, np.ndarray],
+                    retunes: list[tuple[int, str]] = ()) -> None:
         """One chunk: per camera its new frames (:data:`CAMERA_FIELDS`, arrival order),
-        the new ticks (:data:`TICK_FIELDS`, ``chosen`` in arrival indices) and fused frames
-        (:data:`FUSED_FIELDS`); on disk (fsync) when this returns."""
+        the new ticks (:data:`TICK_FIELDS`, ``chosen`` in arrival indices), fused frames
+        (:data:`FUSED_FIELDS`) and configuration changes (``(tick index, TOML)``); on disk
+        (fsync) when this returns."""
         prefix = f"journal/{self.chunks:06d}"
         members = []
         for k, arrays in enumerate(cameras):
@@ -122,6 +130,8 @@ class JournalWriter:
                     for f in FUSED_FIELDS]
         end = {"frames": [int(a["timestamps"].shape[0]) for a in cameras],
                "ticks": int(ticks["times"].shape[0]), "fused": int(fused["times"].shape[0])}
+        if retunes:
+            end["retunes"] = [[int(tick), str(text)] for tick, text in retunes]
         members.append((f"{prefix}/end.json", json.dumps(end).encode()))
         self._append(members)
         self.chunks += 1
@@ -213,6 +223,9 @@ class LiveData:
         The hub's cameras, in the fuser's order, and their skeletons' names: a camera that
         never sent a frame has a column of -1 in ``chosen`` but no stream in
         ``recording`` (a stream holds at least one frame).
+    retunes:
+        ``(tick index, TOML)`` of each change of the configuration while the hub ran, in
+        force from that tick on.
     """
 
     recording: Recording
@@ -224,6 +237,7 @@ class LiveData:
     recovered: bool = False
     cameras: list[str] | None = None
     camera_skeletons: list[str] | None = None
+    retunes: list[tuple[int, str]] = dataclasses.field(default_factory=list)
 
     def fused_frames(self) -> list[FusedFrame]:
         """The published fused frames, in order."""
@@ -277,11 +291,36 @@ def read_live(path: str | os.PathLike[str]) -> LiveData:
             fused = {f: native._array(archive, f"live/fused/{f}.npy", d, path)
                      for f, d in FUSED_FIELDS.items()}
             config = _text(archive, path)
+            retunes = _final_retunes(archive, path)
         except NotImplementedError as error:
             raise InputError(f"damaged or foreign recording: {error}", path) from None
     return _checked(LiveData(recording, ticks["times"], ticks["chosen"], fused, config,
                              str(manifest["live"].get("skeleton")), False,
-                             *_camera_lists(manifest, path)), path)
+                             *_camera_lists(manifest, path), retunes), path)
+
+
+def _final_retunes(archive, path: str) -> list[tuple[int, str]]:
+    if RETUNES not in archive.namelist():
+        return []
+    try:
+        return _retune_list(json.loads(archive.read(RETUNES).decode("utf-8")), path)
+    except (UnicodeDecodeError, ValueError):
+        raise InputError(f"damaged live recording: {RETUNES} is not JSON", path) from None
+
+
+def _retune_list(value, path: str) -> list[tuple[int, str]]:
+    """``[[tick, TOML], ...]`` checked."""
+    if not isinstance(value, list) or not all(
+            isinstance(v, list) and len(v) == 2 and isinstance(v[0], int)
+            and isinstance(v[1], str) for v in value):
+        raise InputError("damaged live recording: its configuration changes are not "
+                         "[[tick, TOML], ...]", path)
+    return [(int(tick), text) for tick, text in value]
+
+
+def _chunk_retunes(chunks, path: str) -> list[tuple[int, str]]:
+    return [change for _, end in chunks for change in _retune_list(end.get("retunes", []),
+                                                                   path)]
 
 
 def _camera_lists(manifest: dict[str, Any], path: str) -> tuple[list[str], list[str]]:
@@ -399,7 +438,8 @@ def assemble(archive, manifest: dict[str, Any], path: str) -> LiveData:
     return _checked(LiveData(recording, joined["ticks/times"], chosen,
                              {f: joined[f"fused/{f}"] for f in FUSED_FIELDS},
                              _text(archive, path), skeleton, True,
-                             *_camera_lists(manifest, path)), path)
+                             *_camera_lists(manifest, path), _chunk_retunes(chunks, path)),
+                    path)
 
 
 def _joints(skeleton: str, path: str) -> int:
@@ -490,6 +530,10 @@ def finalize(path: str) -> None:
                                ("states", (slots, joints_k)), ("body_ids", (slots,))):
                 _copy_rows(archive, chunks, out, (k, number, field), row, keep, path)
         native._put(out, CONFIG, config.encode(), zipfile.ZIP_STORED)
+        retunes = _chunk_retunes(chunks, path)
+        if retunes:
+            native._put(out, RETUNES, json.dumps([list(r) for r in retunes]).encode(),
+                        zipfile.ZIP_STORED)
         for name, arrays in (("ticks", {"times": ticks["times"], "chosen": chosen}),
                              ("fused", fused)):
             for field, array in arrays.items():

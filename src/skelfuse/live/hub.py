@@ -136,7 +136,10 @@ class Hub:
     camera list, calibration, config and fused skeleton once they are known) records;
     ``say(text)`` reports events (one line each) and ``events(dict)`` gets them as data;
     ``status(snapshot)`` gets the status dict once a second; ``on_calibrated(calibration)``
-    is told of a live calibration, ``on_open(sink)`` of each sink once it is open.
+    is told of a live calibration, ``on_open(sink)`` of each sink once it is open;
+    ``on_tick(time, frameset)`` of each tick's camera frames just before they are fused (a
+    viewer: it must return at once). :meth:`retune` changes the running fusion's
+    configuration from any thread.
     """
 
     def __init__(self, transport: Transport, options: HubOptions, sinks: Sequence[Sink] = (),
@@ -144,12 +147,14 @@ class Hub:
                  status: Callable[[dict], None] | None = None,
                  events: Callable[[dict], None] | None = None,
                  on_calibrated: Callable[[Calibration], None] | None = None,
-                 on_open: Callable[[Sink], None] | None = None) -> None:
+                 on_open: Callable[[Sink], None] | None = None,
+                 on_tick: Callable[[float, dict], None] | None = None) -> None:
         self.transport, self.options, self.sinks = transport, options, list(sinks)
         self._make_recorder, self.recorder = recorder, None
         self.say = say or (lambda text: None)
         self._status, self._events = status, events
-        self._on_calibrated, self._on_open = on_calibrated, on_open
+        self._on_calibrated, self._on_open, self._on_tick = on_calibrated, on_open, on_tick
+        self._retunes: queue.Queue = queue.Queue()
         self.calibration = options.calibration
         self.cameras: dict[str, HubCamera] = {}  # by device key
         self.fuser = None
@@ -174,6 +179,33 @@ class Hub:
         """Ask the loop to finish (from another thread or a signal handler)."""
         self._stop.set()
 
+    def retune(self, config: FusionConfig) -> None:
+        """Fuse with ``config`` from the next tick on (any thread: the loop applies it
+        between two ticks through ``Fuser.set_config``, every track kept). Before fusion
+        starts, it becomes the configuration fusion starts with."""
+        self._retunes.put(config)
+
+    def _apply_retunes(self) -> None:
+        while True:
+            try:
+                config = self._retunes.get_nowait()
+            except queue.Empty:
+                return
+            if self.fuser is None:
+                self.options.config = config
+                continue
+            try:
+                self.fuser.set_config(config)
+            except InputError as error:  # settings whose state would not fit in memory
+                self._note("warning", f"warning: the new configuration is refused: "
+                           f"{error.message}; fusing on with the one before", key="retune")
+                continue
+            self.options.config = config
+            if self.recorder is not None:
+                self.recorder.retune(self.ticks, config)
+            self._note("retuned", "the fusion's configuration changed (from the viewer)",
+                       tick=self.ticks)
+
     def run(self) -> None:
         """Run until :meth:`stop` or the duration ends; then fuse what is held, flush the
         sinks and close them (and the recorder)."""
@@ -193,6 +225,7 @@ class Hub:
                 self._gap = max(self._gap, now - last)
                 last = now
                 self._admit(discovery, now)
+                self._apply_retunes()
                 pushed = self._read(now)
                 self._maybe_start(now)
                 if self.sync is not None and (pushed or now >= due_check):
@@ -447,6 +480,8 @@ class Hub:
                     -1 if (f := frameset.get(n)) is None else self._index.get(id(f), -1)
                     for n in self.fuser.cameras])
             self.ticks += 1
+            if self._on_tick is not None:
+                self._on_tick(tick_time, frameset)
             fused = self.fuser.step(tick_time, frameset)
             if fused is not None:
                 self._publish(fused)
@@ -469,15 +504,17 @@ class Hub:
         if wall > self._cpu[1]:
             self.cpu_share = (cpu - self._cpu[0]) / (wall - self._cpu[1])
         self._cpu = (cpu, wall)
-        late = {}
+        late, mirrored = {}, {}
         if self.sync is not None:
             late = dict(self.sync.counts.cameras)
+            mirrored = self.fuser.mirrored_shares()
         cameras = []
         for camera in self.cameras.values():
             summary = camera.summary(now)
             counts = late.get(camera.name)  # the synchroniser's: too late, or dropped
             summary["late"] = 0 if counts is None else counts.late
             summary["dropped"] = 0 if counts is None else counts.dropped
+            summary["mirrored"] = mirrored.get(camera.name)
             cameras.append(summary)
         recent = list(itertools.islice(reversed(self.latencies), 30))  # the last second
         phase = ("calibrating" if self._collecting is not None else

@@ -10,6 +10,8 @@ The hub calls, in the order things happen:
   live decisions (which frame stood for which tick, which came too late) that depend on
   arrival times, so that :func:`skelfuse.live.replay.replay` reproduces the output exactly;
 - :meth:`LiveRecorder.fused` for every fused frame it published;
+- :meth:`LiveRecorder.retune` for every change of the configuration (the viewer's tuning),
+  with the index of the first tick it applies to, so a replay changes it there too;
 - :meth:`LiveRecorder.close` at the end (the recorder is also a context manager).
 
 A writer thread appends what arrived to the file every ``flush_every`` seconds (wall clock)
@@ -181,6 +183,13 @@ class LiveRecorder:
         with self._lock:
             self._fused.append((float(frame.time), positions, ids))
 
+    def retune(self, tick: int, config: FusionConfig) -> None:
+        """Record a change of the configuration, in force from tick index ``tick`` (the
+        number of ticks recorded before it) on."""
+        self._raise_failure()
+        with self._lock:
+            self._retunes.append((int(tick), defaults_toml(config)))
+
     def close(self, error: BaseException | None = None) -> None:
         """Write what is left and turn the journal into the finished recording. ``error``
         is what ended the session, if anything: the file is finished all the same (after
@@ -213,6 +222,7 @@ class LiveRecorder:
         self._frames: list[list[tuple]] = [[] for _ in self.names]
         self._ticks: list[tuple[float, np.ndarray]] = []
         self._fused: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._retunes: list[tuple[int, str]] = []
 
     def _raise_failure(self) -> None:
         if self._error is not None:
@@ -230,12 +240,13 @@ class LiveRecorder:
         # only the writer thread flushes, and close() joins it before its own flush
         with self._lock:
             frames, ticks, fused = self._frames, self._ticks, self._fused
+            retunes = self._retunes
             self._reset_pending()
-        if not (ticks or fused or any(frames)):
+        if not (ticks or fused or retunes or any(frames)):
             return
         self._writer.write_chunk([self._camera_arrays(c, f) for c, f in enumerate(frames)],
                                  _tick_arrays(ticks, len(self.names)),
-                                 _fused_arrays(fused, self.skeleton.n_joints))
+                                 _fused_arrays(fused, self.skeleton.n_joints), retunes)
 
     def _camera_arrays(self, c: int, frames: list[tuple]) -> dict[str, np.ndarray]:
         slots, joints = self._slots[c], self._skeletons[c].n_joints

@@ -54,8 +54,9 @@ def replay(source: LiveData | str | PathLike[str], config: FusionConfig | None =
     source:
         A live recording's path, or what :func:`skelfuse.io.live_file.read_live` read.
     config:
-        Fusion parameters; default: those stored in the recording (the live ones: the
-        output is then identical to what was published).
+        Fusion parameters for the whole replay; default: those stored in the recording,
+        with every change made while the hub ran applied at its tick (the output is then
+        identical to what was published).
     calibration:
         Default: the recording's.
 
@@ -67,15 +68,22 @@ def replay(source: LiveData | str | PathLike[str], config: FusionConfig | None =
         ``Fuser.flush()``'s.
     """
     data = _data(source)
-    return _stepped(data, replay_fuser(data, config, calibration))
+    return _stepped(data, replay_fuser(data, config, calibration), retuned=config is None)
 
 
-def _stepped(data: LiveData, fuser) -> Iterator[FusedFrame]:
-    """``fuser`` stepped through ``data``'s tick table (see :func:`replay`)."""
+def _stepped(data: LiveData, fuser, retuned: bool) -> Iterator[FusedFrame]:
+    """``fuser`` stepped through ``data``'s tick table (see :func:`replay`), with the
+    recorded configuration changes where ``retuned``."""
     # a camera that never sent a frame has no stream, and -1 in every tick
     streams = [data.recording.cameras.get(name) for name in data.cameras]
     chosen = data.chosen.tolist()
-    for time, row in zip(data.tick_times.tolist(), chosen, strict=True):
+    changes: dict[int, list[str]] = {}
+    for tick, text in data.retunes if retuned else ():
+        changes.setdefault(tick, []).append(text)
+    for index, (time, row) in enumerate(zip(data.tick_times.tolist(), chosen, strict=True)):
+        for text in changes.get(index, ()):
+            fuser.set_config(config_from_toml(text, f"the configuration changed at tick "
+                                                    f"{index}"))
         frameset: dict[str, CameraFrame | None] = {}
         for name, stream, i in zip(data.cameras, streams, row, strict=True):
             frameset[name] = None if i < 0 else CameraFrame(
@@ -91,14 +99,16 @@ def _stepped(data: LiveData, fuser) -> Iterator[FusedFrame]:
 
 def replay_to(source: LiveData | str | PathLike[str], output: str | PathLike[str],
               config: FusionConfig | None = None, *,
-              calibration: Calibration | None = None) -> Tally:
+              calibration: Calibration | None = None, retuned: bool | None = None) -> Tally:
     """Write the replay to the sink ``output`` names (a fused CSV), one frame at a time,
-    as the hub's sink was written: the same bytes. Returns the counts."""
+    as the hub's sink was written: the same bytes. ``retuned``: apply the recorded changes
+    of the configuration at their ticks (default: when ``config`` is None). Returns the
+    counts."""
     data = _data(source)
     fuser = replay_fuser(data, config, calibration)  # a bad configuration fails before the sink
     tally = Tally()
     with open_sink(output, fuser.skeleton) as sink:
-        for frame in _stepped(data, fuser):
+        for frame in _stepped(data, fuser, config is None if retuned is None else retuned):
             tally.add(frame)
             sink.write(frame)
     return tally
