@@ -65,6 +65,9 @@ def test_bad_input_is_one_line_and_status_2(recording, tmp_path, capsys):
     assert main(["view", str(recording), "--fused", str(not_fused)]) == 2
     error = capsys.readouterr().err.strip()
     assert "notes.csv" in error and len(error.splitlines()) == 1
+    assert main(["view", str(recording), "--screenshots", str(tmp_path / "nowhere")]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "nowhere" in error and "--screenshots" in error
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()

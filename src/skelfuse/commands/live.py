@@ -102,8 +102,9 @@ def run(args: argparse.Namespace) -> int:
     viewer = None
     if args.viewer is not None:
         from ..viewer.app import LiveViewer
-        from .view import open_server
+        from .view import check_screenshots, open_server
 
+        check_screenshots(args.screenshots)
         viewer = LiveViewer(open_server(args.viewer, "--viewer"), config,
                             retune=lambda changed: hub.retune(changed),
                             screenshots=args.screenshots)

@@ -22,6 +22,14 @@ def serve_until_stopped(viewer, stopped: threading.Event, duration: float | None
         viewer.stop()
 
 
+def check_screenshots(folder: str) -> None:
+    """The screenshot folder must exist (a clear error now, not at the first click)."""
+    import os
+
+    if not os.path.isdir(folder):
+        raise InputError("--screenshots: no such folder", folder)
+
+
 def open_server(port: int, flag: str = "--port"):
     """The viewer's server on 127.0.0.1:``port``, or a clear error naming ``flag``."""
     from ..viewer.app import start_server
@@ -42,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from .compiling import CompileNote
     from .fuse import fusion_config, resolve_calibration
 
+    check_screenshots(args.screenshots)
     config = fusion_config(args)
     source = open_recording(args.inputs, **read_options(args))
     if not any(s.n_frames for s in source.streams()):

@@ -205,7 +205,10 @@ class Viewer:
         image = each.get_render(height=height, width=width, transport_format="png")
         path = os.path.join(self.screenshots, time.strftime("skelfuse-%Y%m%d-%H%M%S") +
                             f"-{self.index:06d}.png")
-        atomic_write_bytes(path, _png(image))
+        try:
+            atomic_write_bytes(path, _png(image))
+        except OSError as error:
+            return f"cannot write {path}: {error.strerror or error}"
         self.on_screenshot(path)
         return f"wrote {path}"
 
