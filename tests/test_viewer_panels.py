@@ -20,7 +20,8 @@ def live():
     from skelfuse.viewer.app import LiveViewer, start_server
 
     changes = []
-    viewer = LiveViewer(start_server(0), FusionConfig(), retune=changes.append)
+    viewer = LiveViewer(start_server(0), FusionConfig(),
+                        retune=lambda config, refused: changes.append((config, refused)))
     viewer.changes = changes
     viewer._stopping.set()  # the tests call the drawing thread's passes themselves
     viewer._thread.join()
@@ -87,7 +88,7 @@ def test_a_tuning_change_goes_to_the_hub_and_a_refused_one_is_put_back(live):
     rule.value = "average"  # set from Python: no client, so no callback acts
     assert live.changes == []
     live.panels._changed("rule", rule)  # what the callback does for a person's change
-    (config,) = live.changes
+    ((config, refused),) = live.changes
     assert config.rule.rule == "average" and live.config is config
     gate = live.panels.controls["gate"]
     gate.value = 2.0  # below the configuration's range (8)
@@ -95,3 +96,13 @@ def test_a_tuning_change_goes_to_the_hub_and_a_refused_one_is_put_back(live):
     assert len(live.changes) == 1 and gate.value == config.outliers.gate
     assert "refused" in live.panels.tuning_note.content
     assert "outliers.gate" in live.panels.tuning_note.content
+    # a change the hub refuses (its state would not fit in memory) puts the panel back
+    particles = live.panels.controls["particles"]
+    particles.value = 40_000
+    live.panels._changed("particles", particles)
+    bigger, refused = live.changes[-1]
+    assert live.config is bigger and bigger.particles.count == 40_000
+    refused("--particles 40000 for 6 people of 25 joints needs 9 GB")
+    assert live.config is config and particles.value == config.particles.count
+    assert rule.value == "average"
+    assert "refused by the hub" in live.panels.tuning_note.content

@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
 
         check_screenshots(args.screenshots)
         viewer = LiveViewer(open_server(args.viewer, "--viewer"), config,
-                            retune=lambda changed: hub.retune(changed),
+                            retune=lambda changed, refused: hub.retune(changed, refused),
                             screenshots=args.screenshots)
         sinks.append(viewer)
     recorder = None

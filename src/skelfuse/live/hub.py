@@ -179,16 +179,18 @@ class Hub:
         """Ask the loop to finish (from another thread or a signal handler)."""
         self._stop.set()
 
-    def retune(self, config: FusionConfig) -> None:
+    def retune(self, config: FusionConfig,
+               on_refused: Callable[[str], None] | None = None) -> None:
         """Fuse with ``config`` from the next tick on (any thread: the loop applies it
         between two ticks through ``Fuser.set_config``, every track kept). Before fusion
-        starts, it becomes the configuration fusion starts with."""
-        self._retunes.put(config)
+        starts, it becomes the configuration fusion starts with. A configuration whose
+        state would not fit in memory is refused: a warning, and ``on_refused(reason)``."""
+        self._retunes.put((config, on_refused))
 
     def _apply_retunes(self) -> None:
         while True:
             try:
-                config = self._retunes.get_nowait()
+                config, on_refused = self._retunes.get_nowait()
             except queue.Empty:
                 return
             if self.fuser is None:
@@ -199,6 +201,8 @@ class Hub:
             except InputError as error:  # settings whose state would not fit in memory
                 self._note("warning", f"warning: the new configuration is refused: "
                            f"{error.message}; fusing on with the one before", key="retune")
+                if on_refused is not None:
+                    on_refused(error.message)
                 continue
             self.options.config = config
             if self.recorder is not None:

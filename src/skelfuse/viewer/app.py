@@ -251,11 +251,13 @@ def _png(image: np.ndarray) -> bytes:
 
 class LiveViewer(Viewer, BaseSink):
     """The viewer of a running hub (see the module): a sink of the hub and its tick
-    watcher (``Hub(on_tick=viewer.tick)``); ``retune`` is told of each change (the hub's
-    :meth:`~skelfuse.live.hub.Hub.retune`)."""
+    watcher (``Hub(on_tick=viewer.tick)``); ``retune(config, refused)`` is told of each
+    change (the hub's :meth:`~skelfuse.live.hub.Hub.retune`), and calls ``refused(reason)``
+    if the hub cannot take it: the panel then goes back to the configuration in force."""
 
     def __init__(self, server, config: FusionConfig, *,
-                 retune: Callable[[FusionConfig], None], screenshots: str = ".") -> None:
+                 retune: Callable[[FusionConfig, Callable[[str], None]], None],
+                 screenshots: str = ".") -> None:
         from ..model.skeletons import get_skeleton
 
         # the fused skeleton is known once fusion starts (open); until then Kinect v2's
@@ -301,8 +303,15 @@ class LiveViewer(Viewer, BaseSink):
         """Fusion ended; the page keeps the last frame until :meth:`stop`."""
 
     def retune(self, config: FusionConfig) -> None:
-        self._retune(config)
+        before = self.config
+
+        def refused(reason: str) -> None:  # (the hub's thread)
+            if self.config is config:
+                self.config = before
+                self.panels.show_config(before, f"refused by the hub: {reason}")
+
         self.config = config
+        self._retune(config, refused)
 
     # the viewer's side
     def update(self, now: float) -> None:

@@ -223,6 +223,12 @@ class Panels:
             self.verdict.content = (f"calibrating: {verdict}" +
                                     (f" (pair residuals {residuals})" if residuals else ""))
 
+    def show_config(self, config: FusionConfig, note: str) -> None:
+        """Put every tuning control to ``config`` (a change was refused), saying why."""
+        for key, handle in self.controls.items():
+            handle.value = tuning.value_of(config, key)
+        self._say(note)
+
     def show_people(self, ids: list[int]) -> None:
         """The persons the centring dropdown offers."""
         options = tuple(str(i) for i in ids) or ("none yet",)
