@@ -193,3 +193,30 @@ def test_a_checkpoint_puts_the_fuser_back_exactly(rig):
         for a, b in zip(first, again, strict=True):
             np.testing.assert_array_equal(a.positions, b.positions)
             np.testing.assert_array_equal(a.ids, b.ids)
+
+
+def test_the_real_azure_pair_is_shown_with_both_cameras_on_the_fused_person():
+    """Two real Azure Kinects (set 01), calibrated from the skeletons as ``view`` does:
+    a frame mid-walk holds both cameras' skeletons, placed in the world by the
+    calibration, and one fused person among them."""
+    from conftest import shared
+    from skelfuse.commands.fuse import resolve_calibration
+    from skelfuse.io.source import open_recording
+    from skelfuse.viewer.playback import Player
+
+    master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")
+    sub = shared("azure_kinect_dual", "01_sub", "positions_3d.csv")
+    source = open_recording([f"master={master}", f"sub={sub}"])
+    calibration, calibrated = resolve_calibration(source, None)
+    assert calibrated
+    player = Player(source, calibration, FusionConfig())
+    frame = player.frame(len(player) // 2)
+    assert set(frame.cameras) == {"master", "sub"} and len(frame.fused_ids) == 1
+    fused_pelvis = frame.fused[0, player.skeleton.index("PELVIS")]
+    for name, camera in frame.cameras.items():
+        pelvis = camera.skeleton.index("PELVIS")
+        seen = camera.states[:, pelvis] > 0
+        assert seen.any()
+        # each camera's pelvis within 15 cm of the fused one (calibration residuals are ~3 cm)
+        gap = np.linalg.norm(camera.positions[seen, pelvis] - fused_pelvis, axis=-1).min()
+        assert gap < 0.15, f"{name}: {gap:.3f} m from the fused pelvis"
