@@ -22,6 +22,7 @@ import logging
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -267,8 +268,8 @@ class LiveViewer(Viewer, BaseSink):
         self._frameset: tuple[float, dict] | None = None
         self._fused: FusedFrame | None = None
         self._snapshot: dict | None = None
-        self._shown: tuple | None = None
-        self._published: list[float] = []
+        self._shown: tuple = (None, None)  # the (frameset, fused frame) drawn last
+        self._published: deque[float] = deque(maxlen=1000)  # when frames came (last s)
         self._cameras: list[str] = []
         self._skeletons: list[SkeletonDefinition] = []
         self._calibration = None
@@ -316,7 +317,7 @@ class LiveViewer(Viewer, BaseSink):
     # the viewer's side
     def update(self, now: float) -> None:
         frameset, fused = self._frameset, self._fused
-        if fused is None or (frameset, fused) == self._shown:
+        if fused is None or (frameset is self._shown[0] and fused is self._shown[1]):
             return
         if not self.server.get_clients() and self.drawn:
             return  # nobody is looking: no work for the hub's process (drawn on connect)
@@ -348,8 +349,8 @@ class LiveViewer(Viewer, BaseSink):
         if snapshot is None:
             return
         cutoff = time.perf_counter() - 1.0
-        self._published = [t for t in self._published if t >= cutoff]
-        fused = dict(snapshot["fused"], rate=float(len(self._published)))
+        rate = sum(1 for t in list(self._published) if t >= cutoff)
+        fused = dict(snapshot["fused"], rate=float(rate))
         self.panels.show_status(snapshot["cameras"], fused)
 
 
