@@ -120,6 +120,11 @@ def test_a_given_fused_result_is_shown_as_it_is_and_not_fused(rig, tmp_path):
     np.testing.assert_array_equal(positions, offline.positions[80][present])
     np.testing.assert_array_equal(ids, offline.person_ids[present])
     assert player.fused_ticks == len(player)
+    # judged against the truth as a fused one is
+    fused_here = _player(rig, config)
+    fused_here.frame(len(player) - 1)
+    assert player.running_error_mm(len(player) - 1) == pytest.approx(
+        fused_here.running_error_mm(len(player) - 1))
     with pytest.raises(ValueError, match="does not fuse"):
         player.retune(10, config)
 

@@ -158,6 +158,9 @@ class Player:
         if fused is None:
             self._plan_checkpoints(config)
             self._checkpoints[0] = (self.fuser.checkpoint(), 0)
+        elif truth is not None:  # a given result is judged against the truth at once
+            for index in range(len(self)):
+                self._judge(index, *self._fused_at(index))
 
     # ----- what there is ----------------------------------------------------------------
     def __len__(self) -> int:
@@ -296,12 +299,17 @@ class Player:
         estimated = np.isfinite(positions).any(axis=(1, 2))
         positions, ids = positions[estimated].copy(), ids[estimated].copy()
         self._frames[index] = (positions, ids)
-        if self.truth is not None:
-            truth = self._truth_at(float(self.times[index]))
-            if truth is not None:
-                self._errors[index] = frame_error_mm(positions, self.skeleton, truth,
-                                                     self.truth.skeleton)
+        self._judge(index, positions, ids)
         self._done += 1
+
+    def _judge(self, index: int, positions: np.ndarray, ids: np.ndarray) -> None:
+        """Tick ``index``'s error against the truth, where there is one."""
+        if self.truth is None:
+            return
+        truth = self._truth_at(float(self.times[index]))
+        if truth is not None:
+            self._errors[index] = frame_error_mm(positions, self.skeleton, truth,
+                                                 self.truth.skeleton)
 
     # ----- retuning ---------------------------------------------------------------------
     def retune(self, index: int, config: FusionConfig) -> None:
