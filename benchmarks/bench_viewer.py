@@ -102,7 +102,7 @@ def _draw_time(recording: Path) -> float:
     median of 300 frames (no browser needed: the server queues the messages)."""
     from skelfuse.fusion.config import FusionConfig
     from skelfuse.io.source import open_recording
-    from skelfuse.viewer.app import start_server
+    from skelfuse.viewer.app import start_server, stop_server
     from skelfuse.viewer.playback import Player
     from skelfuse.viewer.scene import Scene
 
@@ -116,11 +116,7 @@ def _draw_time(recording: Path) -> float:
         started = time.perf_counter()
         scene.draw(view)
         times.append(time.perf_counter() - started)
-    import contextlib
-    import io
-
-    with contextlib.redirect_stdout(io.StringIO()):
-        server.stop()
+    stop_server(server)
     return 1e3 * float(np.median(times))
 
 

@@ -164,14 +164,27 @@ def _camera_outlet(pylsl, name: str, source: str):
     return _outlet(pylsl, name, list(good.channels), source), good.layout(name)
 
 
-def _push_for(hub, seconds: float, push) -> None:
-    """Call ``push(i)`` at 30 Hz for ``seconds`` or until the hub exits."""
-    end = time.monotonic() + seconds
-    i = 0
-    while time.monotonic() < end and hub.process.poll() is None:
-        push(i)
-        i += 1
-        time.sleep(1 / 30)
+def _pushed_session(hub, seconds: float, push, *others) -> None:
+    """Call ``push(i)`` at 30 Hz for ``seconds`` or until the hub exits, then the hub must
+    end with status 0; the hub and ``others`` are stopped whatever happens."""
+    try:
+        end = time.monotonic() + seconds
+        i = 0
+        while time.monotonic() < end and hub.process.poll() is None:
+            push(i)
+            i += 1
+            time.sleep(1 / 30)
+        assert hub.finish(40) == 0, hub.stderr()
+    finally:
+        _stop(hub, *others)
+
+
+def _frame(stream, i: int):
+    """Frame ``i`` of ``stream`` (round and round) as a one-body camera frame."""
+    from skelfuse.model.frames import CameraFrame
+
+    k = i % stream.n_frames
+    return CameraFrame(stream.positions[k], stream.states[k], np.array([1]))
 
 
 def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_path):
@@ -180,7 +193,6 @@ def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_pat
     import pylsl
 
     from skelfuse.live.layout import describe, encode
-    from skelfuse.model.frames import CameraFrame
 
     nodes = _nodes(rig, "cam1")
     good = describe("kinect_v2", 1)
@@ -194,9 +206,7 @@ def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_pat
     stream = rig["recording"].cameras["cam2"]
 
     def push(i):
-        frame = CameraFrame(stream.positions[i % stream.n_frames],
-                            stream.states[i % stream.n_frames], np.array([1]))
-        sample = encode(layout, frame)
+        sample = encode(layout, _frame(stream, i))
         sample[layout.position[0, 3, 0]] = np.inf
         sample[layout.confidence[0, 4]] = np.nan
         nan_outlet.push_sample(sample, pylsl.local_clock())
@@ -204,11 +214,7 @@ def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_pat
             outlet.push_sample(np.zeros(outlet.channel_count, np.float32))
 
     hub = _hub(rig, tmp_path, 9)
-    try:
-        _push_for(hub, 11, push)
-        assert hub.finish(40) == 0, hub.stderr()
-    finally:
-        _stop(hub, nodes)
+    _pushed_session(hub, 11, push, nodes)
     warnings = hub.events("warning")
     refused = {w["stream"] for w in warnings if w["key"] == "refused"}
     assert refused == {"bare", "tail", "short"}, hub.stderr()
@@ -227,23 +233,16 @@ def test_timestamps_far_off_the_hub_clock_are_dropped_and_counted(rig, tmp_path)
     import pylsl
 
     from skelfuse.live.layout import encode
-    from skelfuse.model.frames import CameraFrame
 
     nodes = _nodes(rig, "cam1")
     outlet, layout = _camera_outlet(pylsl, "cam3", "t-off")
     stream = rig["recording"].cameras["cam3"]
 
     def push(i):
-        frame = CameraFrame(stream.positions[i % stream.n_frames],
-                            stream.states[i % stream.n_frames], np.array([1]))
-        outlet.push_sample(encode(layout, frame), pylsl.local_clock() + 5.0)  # 5 s ahead
+        outlet.push_sample(encode(layout, _frame(stream, i)), pylsl.local_clock() + 5.0)
 
     hub = _hub(rig, tmp_path, 8)
-    try:
-        _push_for(hub, 10, push)
-        assert hub.finish(40) == 0, hub.stderr()
-    finally:
-        _stop(hub, nodes)
+    _pushed_session(hub, 10, push, nodes)  # stamped 5 s ahead of the hub
     assert len(hub.events("warning", key="clock", camera="cam3")) == 1
     status = {c["camera"]: c for c in hub.statuses()[-1]["cameras"]}
     assert status["cam3"]["off_clock"] == status["cam3"]["received"] > 100

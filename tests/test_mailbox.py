@@ -12,6 +12,7 @@ import pytest
 from skelfuse.model.frames import FusedFrame
 from skelfuse.model.skeletons import get_skeleton
 from skelfuse.sinks import BaseSink, MailboxSink, MemorySink, Sink
+from waiting import wait_for
 
 #: Never fuses: runs while the suite compiles the kernels.
 USES_KERNELS = False
@@ -50,14 +51,6 @@ class SlowSink(BaseSink):
 
     def close(self, error=None) -> None:
         self.closed_with.append(error)
-
-
-def wait_for(condition, timeout: float = 10.0) -> None:
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise AssertionError("timed out")
-        time.sleep(0.01)
 
 
 def test_is_a_sink_and_opens_the_inner_one():

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import io
 import shutil
-import time
 
 import numpy as np
 import pytest
+
+import waiting
 
 pytest.importorskip("viser", reason="the viewer extra (viser) is not installed")
 playwright = pytest.importorskip("playwright.sync_api",
@@ -28,22 +29,16 @@ VIEWPORT = {"width": 640, "height": 360}
 TIMEOUT = 30.0
 
 
+def wait_for(condition, what: str, timeout: float = TIMEOUT):
+    return waiting.wait_for(condition, what, timeout, every=0.05)
+
+
 def _chromium() -> str:
     path = shutil.which("chromium") or shutil.which("chromium-browser")
     if path is None:  # scripts/test installs it; without it these tests cannot be judged
         pytest.fail("chromium is not installed: apt-get install -y chromium (scripts/test "
                     "does this when it runs as root)")
     return path
-
-
-def wait_for(condition, what: str, timeout: float = TIMEOUT):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"{what}: not within {timeout} s")
 
 
 @pytest.fixture(scope="module")

@@ -16,6 +16,8 @@ import time
 import numpy as np
 import pytest
 
+from waiting import wait_for
+
 aiohttp = pytest.importorskip("aiohttp")
 
 from skelfuse.live.websocket import WebSocketSink, frame_message  # noqa: E402
@@ -116,14 +118,6 @@ class RawClient:
         """Vanish: close with a TCP reset, no close handshake."""
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
         self.sock.close()
-
-
-def wait_for(condition, timeout: float = 10.0) -> None:
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise AssertionError("timed out")
-        time.sleep(0.02)
 
 
 async def next_frame(ws) -> dict:

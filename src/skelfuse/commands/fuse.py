@@ -306,13 +306,14 @@ def _run_live(args: argparse.Namespace) -> int:
     path = args.inputs[0]
     started = time.perf_counter()
     data = read_live(path)
-    config = fusion_config(args, None if args.config else stored_config(data))
+    stored = None if args.config else stored_config(data)
+    config = fusion_config(args, stored)
     cal = read_calibration(args.calibration) if args.calibration else None
     source = f"{args.config} and the flags" if args.config else "its stored configuration"
     print(f"skelfuse fuse: {path} is a live recording: replaying the hub's "
           f"{data.tick_times.size:,} ticks with the frames it chose (not re-synchronised), "
           f"with {source} (flags override it)", file=sys.stderr)
-    retuned = args.config is None and config == stored_config(data)
+    retuned = stored is not None and config == stored
     if data.retunes and not retuned:
         print(f"skelfuse fuse: the configuration was changed {len(data.retunes)} time(s) "
               "while the hub ran; with --config or flags the replay uses the one given "

@@ -22,7 +22,6 @@ import logging
 import os
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -33,10 +32,11 @@ from ..model.frames import FusedFrame
 from ..model.skeletons import SkeletonDefinition
 from ..sinks.base import BaseSink
 from .panels import Panels
-from .playback import CameraView, FrameView, Player
+from .playback import FrameView, Player, camera_view
 from .scene import Scene
 
-__all__ = ["DRAW_RATE", "LiveViewer", "PlaybackViewer", "Viewer", "start_server"]
+__all__ = ["DRAW_RATE", "LiveViewer", "PlaybackViewer", "Viewer", "start_server",
+           "stop_server"]
 
 logger = logging.getLogger(__name__)
 
@@ -77,6 +77,14 @@ def _no_share(*args, **kwargs) -> None:
     return None
 
 
+def stop_server(server) -> None:
+    """Stop a server from :func:`start_server` (quietly: viser says so on stdout)."""
+    import contextlib
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        server.stop()
+
+
 class Viewer:
     """What both viewers share: the server, scene, panels and the actions of the panels.
 
@@ -91,8 +99,7 @@ class Viewer:
         self.config = config
         self.screenshots = screenshots
         self.scene = Scene(server, fused_skeleton, truth_skeleton)
-        self.panels = Panels(server, self, config, frames=frames, tunable=tunable,
-                             truth=truth_skeleton is not None)
+        self.panels = Panels(server, self, config, frames=frames, tunable=tunable)
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
         self.drawn = 0  # frames drawn so far
@@ -133,6 +140,11 @@ class Viewer:
     def update_status(self) -> None:
         """Refresh the status panel."""
 
+    def add_camera(self, name: str) -> None:
+        """Camera ``name`` in the scene (its colour) and in the Cameras panel."""
+        self.scene.add_camera(name)
+        self.panels.add_camera(name)
+
     def draw(self, view: FrameView) -> None:
         """Draw ``view``: its messages wait in viser's buffer for the browsers (and a
         browser that connects later gets the scene as it stands)."""
@@ -142,13 +154,10 @@ class Viewer:
 
     def stop(self) -> None:
         """Stop drawing and serving."""
-        import contextlib
-
         self._stopping.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        with contextlib.redirect_stdout(io.StringIO()):  # its "Server stopped" line
-            self.server.stop()
+        stop_server(self.server)
 
     # ----- the panels' actions ------------------------------------------------------------
     def retune(self, config: FusionConfig) -> None:
@@ -161,17 +170,12 @@ class Viewer:
     def _clients(self, client) -> list:
         return [client] if client is not None else list(self.server.get_clients().values())
 
-    def _centre(self) -> np.ndarray:
-        centres = list(self.scene.people_centres().values())
-        if centres:
-            return np.mean(centres, axis=0)
-        return self.scene.rig_centre
-
     def look_from(self, which: str, client=None) -> None:
         """Look at the people from the ``top``, ``side`` (+x) or ``front`` (+z)."""
-        centre = self._centre()
+        centres = list(self.scene.people_centres().values())
+        centre = np.mean(centres, axis=0) if centres else self.scene.rig_centre
         # near enough that a person fills a good part of the view; the rig from its edge
-        distance = 3.2 if self.scene.people_centres() else 1.2 * self.scene.rig_radius
+        distance = 3.2 if centres else 1.2 * self.scene.rig_radius
         offset = {"top": (0.0, distance, 0.01), "side": (distance, 0.3, 0.0),
                   "front": (0.0, 0.3, distance)}[which]
         for each in self._clients(client):
@@ -205,7 +209,7 @@ class Viewer:
         width = each.camera.image_width or 1280
         image = each.get_render(height=height, width=width, transport_format="png")
         path = os.path.join(self.screenshots, time.strftime("skelfuse-%Y%m%d-%H%M%S") +
-                            f"-{self.index:06d}.png")
+                            f"-{max(self.index, 0):06d}.png")
         try:
             atomic_write_bytes(path, _png(image))
         except OSError as error:
@@ -269,7 +273,7 @@ class LiveViewer(Viewer, BaseSink):
         self._fused: FusedFrame | None = None
         self._snapshot: dict | None = None
         self._shown: tuple = (None, None)  # the (frameset, fused frame) drawn last
-        self._published: deque[float] = deque(maxlen=1000)  # when frames came (last s)
+        self._rate = None  # fused frames per second, from the last two snapshots
         self._cameras: list[str] = []
         self._skeletons: list[SkeletonDefinition] = []
         self._calibration = None
@@ -294,11 +298,14 @@ class LiveViewer(Viewer, BaseSink):
 
     def write(self, frame: FusedFrame) -> None:
         self._fused = frame
-        self._published.append(time.perf_counter())
 
     def status(self, snapshot: dict) -> None:
-        """The hub's once-a-second status."""
-        self._snapshot = snapshot
+        """The hub's once-a-second status (the fused rate: frames published since the
+        snapshot before, over the time between)."""
+        before, self._snapshot = self._snapshot, snapshot
+        if before is not None and snapshot["time"] > before["time"]:
+            self._rate = ((snapshot["fused"]["published"] - before["fused"]["published"])
+                          / (snapshot["time"] - before["time"]))
 
     def close(self, error: BaseException | None = None) -> None:  # the sink's close
         """Fusion ended; the page keeps the last frame until :meth:`stop`."""
@@ -329,17 +336,13 @@ class LiveViewer(Viewer, BaseSink):
         if frameset is not None:
             for name, skeleton in zip(self._cameras, self._skeletons, strict=True):
                 frame = frameset[1].get(name)
-                if frame is None:
-                    continue
-                present = np.asarray(frame.body_ids) >= 0
-                if not present.any():
-                    continue
-                world = self._calibration.camera(name).to_world(
-                    np.asarray(frame.positions, np.float64)[present])
-                cameras[name] = CameraView(world, np.asarray(frame.states)[present], skeleton)
+                view = None if frame is None else camera_view(
+                    self._calibration, name, frame.positions, frame.states, frame.body_ids,
+                    skeleton)
+                if view is not None:
+                    cameras[name] = view
         for name in self._cameras:
-            self.scene.add_camera(name)
-            self.panels.add_camera(name, self.scene.colour(name))
+            self.add_camera(name)
         view = FrameView(-1, fused.time, cameras, np.asarray(fused.positions),
                          np.asarray(fused.person_ids))
         self.draw(view)
@@ -348,10 +351,7 @@ class LiveViewer(Viewer, BaseSink):
         snapshot = self._snapshot
         if snapshot is None:
             return
-        cutoff = time.perf_counter() - 1.0
-        rate = sum(1 for t in list(self._published) if t >= cutoff)
-        fused = dict(snapshot["fused"], rate=float(rate))
-        self.panels.show_status(snapshot["cameras"], fused)
+        self.panels.show_status(snapshot["cameras"], dict(snapshot["fused"], rate=self._rate))
 
 
 class PlaybackViewer(Viewer):
@@ -367,23 +367,22 @@ class PlaybackViewer(Viewer):
         self.speed = 1.0
         self.loop: tuple[int, int] | None = None
         self.position = 0.0  # the playhead, ticks
+        self.index = -1  # the frame drawn (none yet)
         self._last = time.perf_counter()
-        self._drawn_index = -1
         self._dirty = True
         self._rate = self._tick_rate()
         self._fusing = False
         skeletons = {s.name: s.skeleton for s in player.streams}
         self.scene.set_calibration(player.calibration, skeletons)
         for name in player.cameras:
-            self.scene.add_camera(name)
-            self.panels.add_camera(name, self.scene.colour(name))
+            self.add_camera(name)
         self.start()
 
     def _tick_rate(self) -> float:
+        from ..sync.match import median_period
+
         times = self.player.times
-        if times.size < 2:
-            return 30.0
-        return 1.0 / float(np.median(np.diff(times)))
+        return 1.0 / median_period(times) if times.size > 1 else 30.0
 
     # the panels' actions (any thread): they only set what the drawing thread reads
     def toggle_play(self) -> None:
@@ -425,19 +424,19 @@ class PlaybackViewer(Viewer):
             elif self.position < low:
                 self.position = float(low)
         index = int(self.position)
-        if index == self._drawn_index and not self._dirty:
+        if index == self.index and not self._dirty:
             return
         view = self.player.frame(index, budget=2 * int(self._rate) + 64)
         self._fusing = view is None
         if view is None:  # still fusing up to it: the playhead waits
             return
         self._dirty = False
-        self._drawn_index = self.index = index
+        self.index = index
         self.draw(view)
         self.panels.show_frame(index)
 
     def update_status(self) -> None:
-        index = max(self._drawn_index, 0)
+        index = max(self.index, 0)
         view = self.scene.drawn
         fused = {"phase": "fusing…" if self._fusing else
                  ("playing" if self.playing else "paused"),

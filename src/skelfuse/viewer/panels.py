@@ -75,11 +75,12 @@ class Panels:
     """
 
     def __init__(self, server, viewer, config: FusionConfig, *, frames: int | None,
-                 tunable: bool = True, truth: bool = False) -> None:
+                 tunable: bool = True) -> None:
         self.server, self.viewer, self.config = server, viewer, config
         gui = server.gui
         self.controls: dict[str, object] = {}
         self.camera_toggles: dict[str, object] = {}
+        self.tuning_note = None  # the tuning panel's line (None: not tunable)
         with gui.add_folder("Status"):
             self.fused = gui.add_markdown("waiting for the first frame")
             self.calibrating = gui.add_progress_bar(0.0, visible=False)
@@ -186,7 +187,7 @@ class Panels:
             shot.on_click(lambda event: self._say(viewer.screenshot(event.client)))
             self.said = gui.add_markdown("")
 
-    def add_camera(self, name: str, colour: tuple[int, int, int]) -> None:
+    def add_camera(self, name: str) -> None:
         """A show toggle (and a mirror toggle, when tunable) for camera ``name``."""
         if name in self.camera_toggles:
             return
@@ -204,7 +205,7 @@ class Panels:
     def _say(self, text: str | None) -> None:
         if text:
             self.said.content = text
-            if hasattr(self, "tuning_note") and not text.startswith("wrote "):
+            if self.tuning_note is not None and not text.startswith("wrote "):
                 self.tuning_note.content = text
 
     def show_status(self, cameras: list[dict], fused: dict) -> None:

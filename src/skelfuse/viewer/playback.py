@@ -26,12 +26,13 @@ from ..fusion.fuser import Checkpoint, Fuser
 from ..fusion.state import needed_bytes
 from ..model.calibration import Calibration
 from ..model.recording import PoseSequence
-from ..model.skeletons import SkeletonDefinition
+from ..model.skeletons import SkeletonDefinition, joint_mapping
+from ..sinks.base import frames_of
 from ..sync.framesets import frames_for_ticks
 from ..sync.grid import tick_grid
 from ..sync.match import default_tolerance, match_frames
 
-__all__ = ["CameraView", "FrameView", "Player", "frame_error_mm"]
+__all__ = ["CameraView", "FrameView", "Player", "camera_view", "frame_error_mm"]
 
 #: Ticks fused per call of the fuser while catching up (a fraction of a second of work).
 BLOCK = 256
@@ -82,19 +83,30 @@ class FrameView:
     truth: np.ndarray | None = None
 
 
-def frame_error_mm(fused: np.ndarray, fused_skeleton: SkeletonDefinition, truth: np.ndarray,
-                   truth_skeleton: SkeletonDefinition) -> float:
+def camera_view(calibration: Calibration, name: str, positions: np.ndarray,
+                states: np.ndarray, body_ids: np.ndarray,
+                skeleton: SkeletonDefinition) -> CameraView | None:
+    """Camera ``name``'s frame (``(B, J_c, 3)`` metres in its own frame, states, body ids)
+    as a :class:`CameraView` of the bodies it reports, in the world; None when it reports
+    none."""
+    present = np.asarray(body_ids) >= 0
+    if not present.any():
+        return None
+    world = calibration.camera(name).to_world(np.asarray(positions, np.float64)[present])
+    return CameraView(world, np.asarray(states)[present], skeleton)
+
+
+def frame_error_mm(fused: np.ndarray, truth: np.ndarray, source_index: np.ndarray) -> float:
     """Mean per-joint position error, mm, of one tick: each true person ``(P, J_t, 3)``
     against the fused person ``(N, J, 3)`` nearest it, over the joints both skeletons name
-    and both hold. NaN when there is nothing to compare."""
-    from ..model.skeletons import joint_mapping
-
+    (``source_index``: the fused joint of each truth joint, -1 none, a
+    :class:`~skelfuse.model.skeletons.JointMapping`'s) and both hold. NaN when there is
+    nothing to compare."""
     if fused.shape[0] == 0 or truth.shape[0] == 0:
         return float("nan")
-    mapping = joint_mapping(fused_skeleton, truth_skeleton)
-    have = mapping.source_index >= 0
-    estimate = np.full((fused.shape[0], truth_skeleton.n_joints, 3), np.nan)
-    estimate[:, have] = fused[:, mapping.source_index[have]]
+    have = source_index >= 0
+    estimate = np.full((fused.shape[0], truth.shape[1], 3), np.nan)
+    estimate[:, have] = fused[:, source_index[have]]
     errors = []
     for person in truth:
         distance = np.linalg.norm(estimate - person[np.newaxis], axis=-1)  # (N, J_t)
@@ -139,9 +151,14 @@ class Player:
         self.times = tick_grid(self.streams, self.offsets, config.rate)
         self.truth = truth
         self.given = fused
-        # a truth or given sample stands for a tick within half its own period
-        self._truth_tolerance = 0.0 if truth is None else default_tolerance(truth.timestamps)
-        self._given_tolerance = 0.0 if fused is None else default_tolerance(fused.timestamps)
+        # the truth's and a given result's sample for each tick (-1: none), within half
+        # their own period
+        self._truth_index = None if truth is None else match_frames(truth.timestamps,
+                                                                     self.times)
+        self._given_index = None if fused is None else match_frames(fused.timestamps,
+                                                                     self.times)
+        self._truth_joints = None if truth is None else joint_mapping(
+            self.skeleton, truth.skeleton).source_index
         self.config = config  # the newest configuration set (what a viewer's panel shows)
         self._lock = threading.RLock()
         self._frames: list[tuple[np.ndarray, np.ndarray] | None] = [None] * self.times.size
@@ -152,9 +169,11 @@ class Player:
         self._every = CHECKPOINT_EVERY
         self._errors = np.full(self.times.size, np.nan)  # mm per tick, where known
         self._mirrored: dict[int, dict[str, float | None]] = {}  # tick -> shares then
-        # each camera's frame at each tick (-1: none), for its status
+        # each camera's frame at each tick (-1: none), and the ticks it had none for so
+        # far, for its status
         self._matched = [match_frames(s.timestamps, self.times, o, t) for s, o, t in
                          zip(self.streams, self.offsets, self.tolerances, strict=True)]
+        self._missing = [np.cumsum(matched < 0) for matched in self._matched]
         if fused is None:
             self._plan_checkpoints(config)
             self._checkpoints[0] = (self.fuser.checkpoint(), 0)
@@ -188,8 +207,8 @@ class Player:
         if before:
             mirrored = self._mirrored[max(before)]
         rows = []
-        for stream, matched, offset in zip(self.streams, self._matched, self.offsets,
-                                           strict=True):
+        for stream, matched, missing, offset in zip(self.streams, self._matched, self._missing,
+                                                    self.offsets, strict=True):
             camera = None if view is None else view.cameras.get(stream.name)
             tracked = None
             if camera is not None and camera.states.size:
@@ -198,7 +217,7 @@ class Player:
                          "state": "frame" if matched[index] >= 0 else "none",
                          "rate": (stream.n_frames - 1) / stream.duration()
                          if stream.n_frames > 1 and stream.duration() > 0 else None,
-                         "latency_ms": None, "dropped": int((matched[:index + 1] < 0).sum()),
+                         "latency_ms": None, "dropped": int(missing[index]),
                          "tracked": tracked, "mirrored": mirrored.get(stream.name),
                          "offset_ms": 1e3 * offset})
         return rows
@@ -216,13 +235,12 @@ class Player:
         if self.given is None and not self._fuse_to(index, budget):
             return None
         positions, ids = self._fused_at(index)
-        time = float(self.times[index])
-        truth = None if self.truth is None else self._truth_at(time)
-        return FrameView(index, time, self._cameras_at(index), positions, ids, truth)
+        return FrameView(index, float(self.times[index]), self._cameras_at(index), positions,
+                         ids, self._truth_at(index))
 
     def _fused_at(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         if self.given is not None:
-            k = _nearest(self.given.timestamps, float(self.times[index]), self._given_tolerance)
+            k = self._given_index[index]
             if k < 0:
                 return np.zeros((0, self.skeleton.n_joints, 3)), np.zeros(0, np.int64)
             positions = self.given.positions[k]
@@ -235,16 +253,15 @@ class Player:
                                self.tolerances)
         views = {}
         for c, name in enumerate(self.cameras):
-            positions = raw.positions[c][0]
-            present = raw.body_ids[c][0] >= 0
-            if not present.any():
-                continue
-            world = self.calibration.camera(name).to_world(positions[present])
-            views[name] = CameraView(world, raw.states[c][0][present], raw.skeletons[c])
+            view = camera_view(self.calibration, name, raw.positions[c][0], raw.states[c][0],
+                               raw.body_ids[c][0], raw.skeletons[c])
+            if view is not None:
+                views[name] = view
         return views
 
-    def _truth_at(self, time: float) -> np.ndarray | None:
-        k = _nearest(self.truth.timestamps, time, self._truth_tolerance)
+    def _truth_at(self, index: int) -> np.ndarray | None:
+        """The true people at tick ``index`` (None: no truth there)."""
+        k = -1 if self.truth is None else self._truth_index[index]
         if k < 0:
             return None
         positions = self.truth.positions[k]
@@ -278,21 +295,16 @@ class Player:
         chunks = self.fuser.advance(self.streams, self.times[start:stop], self.offsets,
                                     self.tolerances)
         self._next = stop
-        self._store(chunks)
+        self._store(frame for chunk in chunks for frame in frames_of(chunk))
         self._mirrored[stop - 1] = self.fuser.mirrored_shares()
         if stop % self._every == 0:
             self._checkpoints[stop] = (self.fuser.checkpoint(), self._done)
         return stop - start
 
-    def _store(self, chunks) -> None:
-        """Keep each final tick (``FusedChunk``s, or a ``FusedFrame`` at the end)."""
-        for chunk in chunks:
-            if hasattr(chunk, "person_ids"):  # the flushed FusedFrame
-                self._keep(np.asarray(chunk.positions), np.asarray(chunk.person_ids))
-                continue
-            for k in range(len(chunk)):
-                present = chunk.ids[k] >= 0
-                self._keep(chunk.positions[k, present], chunk.ids[k, present])
+    def _store(self, frames) -> None:
+        """Keep each final tick (``FusedFrame``s, in tick order)."""
+        for frame in frames:
+            self._keep(np.asarray(frame.positions), np.asarray(frame.person_ids))
 
     def _keep(self, positions: np.ndarray, ids: np.ndarray) -> None:
         index = self._done
@@ -304,12 +316,9 @@ class Player:
 
     def _judge(self, index: int, positions: np.ndarray, ids: np.ndarray) -> None:
         """Tick ``index``'s error against the truth, where there is one."""
-        if self.truth is None:
-            return
-        truth = self._truth_at(float(self.times[index]))
+        truth = self._truth_at(index)
         if truth is not None:
-            self._errors[index] = frame_error_mm(positions, self.skeleton, truth,
-                                                 self.truth.skeleton)
+            self._errors[index] = frame_error_mm(positions, truth, self._truth_joints)
 
     # ----- retuning ---------------------------------------------------------------------
     def retune(self, index: int, config: FusionConfig) -> None:
@@ -342,12 +351,3 @@ class Player:
         # (checkpoints already taken off the new spacing stay usable where they are)
         self._every = max(CHECKPOINT_EVERY, -(-len(self) // count))
 
-
-def _nearest(times: np.ndarray, time: float, tolerance: float) -> int:
-    """The index of ``times`` (sorted) nearest ``time`` within ``tolerance`` seconds, -1
-    when there is none that near."""
-    if times.size == 0:
-        return -1
-    k = int(np.searchsorted(times, time))
-    best = min((i for i in (k - 1, k) if 0 <= i < times.size), key=lambda i: abs(times[i] - time))
-    return best if abs(times[best] - time) <= tolerance + 1e-9 else -1
