@@ -1,6 +1,6 @@
-"""The package's layers: imports only go down (model ← io ← sync ← calibrate, sim ← fusion ←
-evaluation, sinks ← live, viewer ← commands), so each stage can be read, tested and reused
-without the ones above it."""
+"""The package's layers: imports only go down (model ← io ← sync, animation ← calibrate,
+sim ← fusion ← evaluation, sinks ← live, viewer ← commands), so each stage can be read,
+tested and reused without the ones above it."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ LAYERS = {
     "model": 1,
     "io": 2,
     "sync": 3,
+    "animation": 3,
     "calibrate": 4,
     "sim": 4,
     "fusion": 5,

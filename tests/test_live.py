@@ -389,3 +389,27 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(walk,
             clock_error = estimate.camera(b).time_offset - estimate.camera(a).time_offset
             assert abs(clock_error) <= 1 / 30
     assert hub.events("fusing") and len(tick_gaps(tmp_path / "live.csv")) > 100
+
+
+def test_live_vmc_sends_what_stream_of_its_csv_sends(rig, tmp_path):
+    """``live --vmc`` beside ``--csv``: a receiver on loopback gets every fused frame as
+    VMC, and ``skelfuse stream`` of that CSV sends the same datagrams, byte for byte."""
+    from skelfuse.commands.main import main
+    from udp import Receiver
+
+    live, again = Receiver(), Receiver()
+    nodes = _nodes(rig, "cam1", "cam2", "cam3")
+    try:
+        hub = _hub(rig, tmp_path, 6, "--vmc", f"127.0.0.1:{live.port}")
+        assert hub.finish(60) == 0, hub.stderr()
+        assert f"VMC to udp://127.0.0.1:{live.port}" in hub.stderr()
+        sent = live.wait(200)
+        time.sleep(0.5)  # the last datagrams
+        sent = list(live.datagrams)
+        assert main(["stream", str(tmp_path / "live.csv"), "--vmc",
+                     f"127.0.0.1:{again.port}", "--speed", "10"]) == 0
+        assert again.wait(len(sent)) == sent
+    finally:
+        _stop(nodes)
+        live.close()
+        again.close()

@@ -211,8 +211,10 @@ def test_targets_name_their_sink(tmp_path):
 
 
 @pytest.mark.parametrize(("target", "message"), [
-    ("fused.txt", r"^fused\.txt: no sink writes \.txt \(expected a name ending in \.csv, - "
-                  r"\(standard output\), csv:PATH or memory\)$"),
+    ("fused.txt", r"^fused\.txt: no sink writes \.txt \(expected a name ending in \.bvh, a "
+                  r"name ending in \.c3d, a name ending in \.csv, a name ending in \.trc, - "
+                  r"\(standard output\), csv:PATH, memory, bvh:PATH, c3d:PATH, trc:PATH or "
+                  r"vmc:HOST:PORT\)$"),
     ("fused", "no sink writes a name without an extension"),
     ("csv", r"^csv: the csv sink needs a PATH: write csv:PATH$"),
     ("memory:x", r"^memory:x: the memory sink takes no argument: write memory$"),
@@ -226,7 +228,7 @@ def test_a_target_no_sink_writes_says_what_a_target_may_be(tmp_path, monkeypatch
 
 
 def test_unknown_sink_names_list_the_valid_ones():
-    with pytest.raises(InputError, match=r"^unknown sink 'lsl' \(expected csv or memory\)$"):
+    with pytest.raises(InputError, match=r"^unknown sink 'lsl' \(expected csv, memory, bvh, c3d, trc or vmc\)$"):
         SINKS.lookup("lsl")
 
 
@@ -278,7 +280,7 @@ def test_a_sink_registered_at_runtime_is_picked_by_name_and_extension(frame_list
     assert len(sink.frames) == 40
     assert [f.person_ids.tolist() for f in sink.frames[12:14]] == [[], []]
     assert open_sink("take.frames", SKELETON).label == "take.frames"
-    with pytest.raises(InputError, match=r"csv:PATH, memory or frames:LABEL"):
+    with pytest.raises(InputError, match=r"vmc:HOST:PORT or frames:LABEL"):
         resolve_sink("out.txt")
 
 

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from os import PathLike, fspath
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,9 @@ from ..io.calibration import read_calibration
 from ..model.calibration import Calibration, CameraCalibration
 from ..model.recording import MAX_RANGE_M
 from .common import EXIT_OK, Note, check_output, progress, read_options, report_stream
+
+if TYPE_CHECKING:
+    from ..sinks import Sink
 
 __all__ = ["FuseResult", "fuse_files", "fusion_config", "resolve_calibration", "run"]
 
@@ -114,7 +118,7 @@ def resolve_calibration(source, calibration: str | PathLike[str] | None, *,
 
 def fuse_files(
     inputs: Sequence[str | PathLike[str]],
-    output: str | PathLike[str],
+    output: str | PathLike[str] | Sink,
     *,
     calibration: str | PathLike[str] | None = None,
     config: FusionConfig | None = None,
@@ -134,16 +138,18 @@ def fuse_files(
     ``notify(text)`` is told of each long stage as it starts (calibrating),
     ``notify(None)`` as it ends; ``compile_note`` (a context manager) is entered while the
     fusion kernels compile, before any frame is fused (not when they only load from numba's
-    cache). ``output`` is a target :func:`~skelfuse.sinks.open_sink` knows; a ``.csv`` name
+    cache). ``output`` is a target :func:`~skelfuse.sinks.open_sink` knows (or a sink); a
+    ``.csv`` name
     or ``-`` is the fused-skeleton CSV (INTERFACES.md): world frame, metres. A run that would
     write no estimate at all raises :class:`InputError` and writes nothing.
     """
     from ..fusion.fuser import Fuser
     from ..fusion.warmup import warm_up
     from ..io.source import open_recording
-    from ..sinks import Tally, open_sink, resolve_sink
+    from ..sinks import Sink, Tally, open_sink, resolve_sink
 
-    resolve_sink(output)  # a target no sink writes fails now, not after the fusing
+    if not isinstance(output, Sink):
+        resolve_sink(output)  # a target no sink writes fails now, not after the fusing
     notify = notify if notify is not None else (lambda text: None)
     started = time.perf_counter()
     source = open_recording(inputs, max_range=max_range, out_of_range=out_of_range)
@@ -168,7 +174,8 @@ def fuse_files(
             raise InputError(
                 "nothing to write: no joint of any frame got an estimate (check the "
                 "calibration and the fusion settings)" if seen else
-                "nothing to write: no camera saw anybody in any frame", fspath(output))
+                "nothing to write: no camera saw anybody in any frame",
+                getattr(output, "path", None) or fspath(output))
     done = time.perf_counter()
     return FuseResult(cal, calibrated_here, source.camera_names, tally.ticks, tally.frames,
                       tally.people,

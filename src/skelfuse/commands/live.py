@@ -99,6 +99,12 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--websocket {args.websocket}: cannot serve there "
                              f"({error.strerror or error})") from None
         sinks.append(feed)
+    if args.vmc is not None:
+        from ..sinks.vmc import VmcSink
+
+        vmc = VmcSink(args.vmc, people=args.vmc_people)
+        sinks.append(vmc)
+        print(f"skelfuse live: VMC to {vmc.describe()}", file=sys.stderr)
     viewer = None
     if args.viewer is not None:
         from ..viewer.app import LiveViewer

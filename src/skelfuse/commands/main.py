@@ -191,7 +191,7 @@ def _live_parsers(commands) -> None:
         description="Find the MoCap streams on the network, map their clocks, group frames "
         "on a deadline at the fusion rate, fuse them with every filter and rule fuse has, and "
         "publish the fused people as the LSL stream 'skelfuse' (plus --csv, --websocket, "
-        "--record). Without --calibration, calibrates from the user walking first.")
+        "--vmc, --record). Without --calibration, calibrates from the user walking first.")
     live.add_argument("--calibration", metavar="CALIB.json")
     live.add_argument("--calibrate-for", type=_finite, default=60.0, metavar="S",
                       help="without --calibration: collect S seconds of walking, then "
@@ -213,6 +213,7 @@ def _live_parsers(commands) -> None:
     live.add_argument("--csv", metavar="OUT.csv", help="also write the fused CSV")
     live.add_argument("--websocket", type=_whole(0, 65535), metavar="PORT",
                       help="serve a WebSocket JSON feed on 127.0.0.1:PORT (0: any free)")
+    _vmc_flags(live)
     live.add_argument("--status-json", action="store_true",
                       help="print the status as one JSON line a second on stdout")
     live.add_argument("--viewer", type=_whole(0, 65535), nargs="?", const=0, metavar="PORT",
@@ -222,6 +223,48 @@ def _live_parsers(commands) -> None:
     _fusion_flags(live)
     _lsl_flag(live)
     live.set_defaults(run="live", smooth=False)
+
+
+def _vmc_flags(parser: argparse.ArgumentParser, required: bool = False) -> None:
+    parser.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", required=required,
+                        metavar="HOST:PORT", help="send the fused people to avatars as VMC "
+                        "(OSC over UDP; Unity, Unreal, VSeeFace; default 127.0.0.1:39539)")
+    parser.add_argument("--vmc-people", type=_whole(1, 64), default=1, metavar="N",
+                        help="VMC: up to N avatars, one port each from PORT (default 1)")
+
+
+def _animation_parsers(commands) -> None:
+    """``skelfuse export`` and ``skelfuse stream`` (INTERFACES.md, "Live")."""
+    export = commands.add_parser(
+        "export", help="fused people as BVH animation, C3D or TRC markers",
+        description="Write each person's motion as OUT.bvh (bone rotations on the person's "
+        "own rest skeleton: Blender, MotionBuilder), OUT.c3d or OUT.trc (one marker per "
+        "joint: OpenSim, Visual3D, Nexus); several people go to OUT_person<ID>.EXT. INPUT is "
+        "a fused CSV, or camera recordings (native, live, or camera files), fused first as "
+        "fuse would.")
+    export.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
+    export.add_argument("-o", "--output", required=True, metavar="OUT.bvh|OUT.c3d|OUT.trc")
+    export.add_argument("--person", type=_whole(0, 2**62), metavar="ID",
+                        help="export this person only, to OUT itself")
+    export.add_argument("--units", choices=["m", "cm", "mm"],
+                        help="length unit (default: m for BVH, mm for C3D and TRC)")
+    export.add_argument("--calibration", metavar="CALIB.json")
+    _fusion_flags(export)
+    _sample_flag(export)
+    _reading(export)
+    export.set_defaults(run="export", smooth=False)
+
+    stream = commands.add_parser(
+        "stream", help="replay a fused CSV to avatars over VMC, at its own pace",
+        description="Send a fused CSV's people as VMC frames (OSC over UDP), paced by their "
+        "timestamps: what skelfuse live --vmc sent, byte for byte, when the CSV is its "
+        "--csv. Runs until the file ends (or, with --loop, until interrupted).")
+    stream.add_argument("input", metavar="FUSED.csv")
+    _vmc_flags(stream, required=True)
+    stream.add_argument("--speed", type=_finite, default=1.0, metavar="X",
+                        help="replay at X times the recorded pace (default 1)")
+    stream.add_argument("--loop", action="store_true", help="replay again and again")
+    stream.set_defaults(run="stream")
 
 
 def _screenshot_flag(parser: argparse.ArgumentParser) -> None:
@@ -370,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _live_parsers(commands)
     _view_parser(commands)
+    _animation_parsers(commands)
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",

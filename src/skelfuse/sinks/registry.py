@@ -5,7 +5,8 @@ A target is one of
 - ``-`` (standard output), or a FIFO or device: the fused CSV, streamed;
 - a name that ends in an extension a sink claims (``out.csv``);
 - a sink's name, alone when it takes no argument (``memory``), or as ``NAME:ARGUMENT``
-  (``csv:/tmp/fused``, and next ``websocket:8765``, ``vmc:127.0.0.1:39539``).
+  (``csv:/tmp/fused``, ``vmc:127.0.0.1:39539``);
+- a sink already made (:func:`open_sink` opens it).
 
 A sink's name wins over a file of that name. The live hub adds its sinks (WebSocket feed,
 LSL outlet, VMC/OSC, viewer) with one :func:`register_sink` each::
@@ -26,9 +27,11 @@ from ..errors import InputError
 from ..io.atomic import is_stream
 from ..io.registry import Registry, one_of
 from ..model.skeletons import SkeletonDefinition
+from .animation import ExportSink
 from .base import Sink
 from .csv import CsvSink
 from .memory import MemorySink
+from .vmc import VmcSink
 
 __all__ = ["SINKS", "STREAM_SINK", "SinkKind", "open_sink", "register_sink", "resolve_sink",
            "unregister_sink"]
@@ -111,7 +114,7 @@ def resolve_sink(target: str | PathLike[str]) -> tuple[SinkKind, str | None]:
                      f"{one_of(choices)})", target)
 
 
-def open_sink(target: str | PathLike[str], skeleton: SkeletonDefinition, *,
+def open_sink(target: str | PathLike[str] | Sink, skeleton: SkeletonDefinition, *,
               rate: float | None = None, **options: Any) -> Sink:
     """The sink ``target`` names (:func:`resolve_sink`), opened for ``skeleton``'s joints
     at ``rate`` ticks per second; ``options`` go to its maker. Use it as a context
@@ -121,8 +124,12 @@ def open_sink(target: str | PathLike[str], skeleton: SkeletonDefinition, *,
             for chunk in fuser.chunks(recording):
                 sink.write_chunk(chunk)
     """
-    kind, argument = resolve_sink(target)
-    sink = kind.make(**options) if kind.argument is None else kind.make(argument, **options)
+    if isinstance(target, Sink):
+        sink = target
+    else:
+        kind, argument = resolve_sink(target)
+        sink = kind.make(**options) if kind.argument is None else kind.make(argument,
+                                                                             **options)
     sink.open(skeleton, rate=rate)
     return sink
 
@@ -130,3 +137,11 @@ def open_sink(target: str | PathLike[str], skeleton: SkeletonDefinition, *,
 register_sink(SinkKind("csv", "fused-skeleton CSV (frame,time,body,joint,x,y,z)", (".csv",),
                        CsvSink, argument="PATH"))
 register_sink(SinkKind("memory", "in memory, as one PoseSequence", (), MemorySink))
+register_sink(SinkKind("bvh", "BVH animation, one file per person", (".bvh",), ExportSink,
+                       argument="PATH"))
+register_sink(SinkKind("c3d", "C3D markers, one file per person", (".c3d",), ExportSink,
+                       argument="PATH"))
+register_sink(SinkKind("trc", "TRC markers (OpenSim), one file per person", (".trc",),
+                       ExportSink, argument="PATH"))
+register_sink(SinkKind("vmc", "VMC/OSC to avatars over UDP", (), VmcSink,
+                       argument="HOST:PORT"))
