@@ -228,7 +228,8 @@ def test_a_target_no_sink_writes_says_what_a_target_may_be(tmp_path, monkeypatch
 
 
 def test_unknown_sink_names_list_the_valid_ones():
-    with pytest.raises(InputError, match=r"^unknown sink 'lsl' \(expected csv, memory, bvh, c3d, trc or vmc\)$"):
+    expected = r"^unknown sink 'lsl' \(expected csv, memory, bvh, c3d, trc or vmc\)$"
+    with pytest.raises(InputError, match=expected):
         SINKS.lookup("lsl")
 
 
