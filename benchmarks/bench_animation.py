@@ -110,8 +110,8 @@ def _vmc_round_trip() -> None:
                 joint = positions[f, heads[name]] * [1, 1, -1]
                 errors.append(np.linalg.norm(world[name][0] - joint))
     e = 1000 * np.array(errors)
-    print(f"   kinect_v2     VMC bones rebuilt {e.mean():5.2f} / {np.percentile(e, 99):5.2f} / "
-          f"{e.max():5.2f}   (float32 as on the wire)")
+    print(f"   kinect_v2     VMC bones rebuilt {e.mean():6.4f} / {np.percentile(e, 99):6.4f} / "
+          f"{e.max():6.4f}   (float32 as on the wire)")
 
 
 def vmc_cost(frames: int = 2000) -> None:

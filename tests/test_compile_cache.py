@@ -142,14 +142,39 @@ def test_the_fusion_stamp_matches_its_sources_where_numba_keeps_the_kernels():
         assert (Path(folder) / cache.STAMP_NAME).read_text().strip() == digest
 
 
-def test_every_module_numba_caches_is_in_the_digest():
+def _imported_files(path: Path) -> set[Path]:
+    """The package's files that ``path`` imports (relative imports resolved)."""
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = path.parent
+            for _ in range(node.level - 1):
+                base = base.parent
+            names = [node.module] if node.module else [a.name for a in node.names]
+            for name in names:
+                target = base.joinpath(*name.split("."))
+                found |= {p.resolve() for p in (target.with_suffix(".py"),
+                                                target / "__init__.py") if p.exists()}
+    return found
+
+
+def test_every_module_numba_caches_is_in_the_digest_or_stands_alone():
     """Found with a plain search of the whole package, so a compiled module elsewhere, or a
-    decorator the digest's pattern misses, fails here."""
+    decorator the digest's pattern misses, fails here. A compiled module outside the
+    fusion package is allowed only if it imports no other compiled module: numba's own
+    stamp (its file's content) then covers every function its machine code holds."""
     cached = {p.resolve() for p in SRC.rglob("*.py")
               if re.search(r"^\s*@.*jit\(.*cache\s*=\s*True", p.read_text(), re.MULTILINE)}
-    assert cached == {p.resolve() for p in cache.compiled_sources()}
-    assert {p.name for p in cached} >= {"ticks.py", "kalman.py", "particles.py", "draws.py",
-                                        "glitches.py"}
+    digested = {p.resolve() for p in cache.compiled_sources()}
+    assert digested <= cached
+    assert {p.name for p in digested} >= {"ticks.py", "kalman.py", "particles.py", "draws.py",
+                                          "glitches.py"}
+    alone = cached - digested
+    assert {p.relative_to(SRC.resolve()).as_posix() for p in alone} == {"animation/kernel.py"}
+    for path in alone:
+        assert not (_imported_files(path) & cached), f"{path} calls another compiled module"
 
 
 def test_saves_of_skelfuse_functions_into_numba_s_cache_hold_a_lock_across_processes(

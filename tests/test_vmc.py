@@ -224,3 +224,14 @@ def test_the_stream_command_refuses_bad_input_with_one_line(tmp_path, capsys):
     assert main(["stream", str(cameras)]) == 2  # --vmc is required
     err = capsys.readouterr().err
     assert "--vmc" in err and "Traceback" not in err
+
+
+def test_live_refuses_a_bad_vmc_target_before_it_starts(capsys):
+    from skelfuse.commands.main import main
+
+    pytest.importorskip("pylsl", reason="the live extra (pylsl) is not installed")
+    assert main(["live", "--vmc", "localhost", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--vmc localhost: expected HOST:PORT" in err and err.count("\n") == 1
+    assert main(["live", "--vmc", "127.0.0.1:39539", "--vmc-people", "0"]) == 2
+    assert "--vmc-people" in capsys.readouterr().err

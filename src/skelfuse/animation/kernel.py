@@ -201,6 +201,15 @@ def _quaternion(m, out):
 
 
 @njit(cache=True)
+def quaternions(rotations):
+    """``(N, 4)`` quaternions ``(x, y, z, w)`` of ``(N, 3, 3)`` rotations."""
+    out = np.empty((rotations.shape[0], 4))
+    for i in range(rotations.shape[0]):
+        _quaternion(rotations[i], out[i])
+    return out
+
+
+@njit(cache=True)
 def unity_frames(positions, pelvis, bones, bone, parent, head, root):
     """Each Unity bone's local pose, in Unity's frame, ``(F, U, 7)``: position ``x y z``
     (metres) and rotation ``x y z w``.

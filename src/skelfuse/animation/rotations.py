@@ -41,8 +41,8 @@ __all__ = [
     "matrix_from_quaternion",
     "quaternion_from_matrix",
     "solve",
-    "world_from_local",
 ]
+
 
 class Pose(NamedTuple):
     """A skeleton's rotations.
@@ -129,15 +129,6 @@ def local_rotations(pose: Pose, rig: Rig) -> np.ndarray:
     return _transpose(parent) @ pose.bones
 
 
-def world_from_local(root: np.ndarray, local: np.ndarray, rig: Rig) -> np.ndarray:
-    """``(..., B, 3, 3)`` world rotations from the pelvis's and the local ones."""
-    bones = np.empty_like(local)
-    for b in range(rig.n_bones):
-        parent = root if rig.parents[b] < 0 else bones[..., rig.parents[b], :, :]
-        bones[..., b, :, :] = parent @ local[..., b, :, :]
-    return bones
-
-
 def forward_kinematics(root_position: np.ndarray, bones: np.ndarray, rig: Rig,
                        lengths: np.ndarray, rest: np.ndarray | None = None) -> np.ndarray:
     """``(..., J, 3)`` joint positions, metres, world frame, from the root joint's position
@@ -153,16 +144,12 @@ def forward_kinematics(root_position: np.ndarray, bones: np.ndarray, rig: Rig,
     return out
 
 
-def fill_missing(root: np.ndarray, local: np.ndarray,
-                 last: tuple[np.ndarray, np.ndarray] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def fill_missing(root: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Missing rotations (NaN) over ``(F, ...)`` frames held at the last known one, or the
-    identity before there is one: ``root`` ``(F, 3, 3)`` and ``local`` ``(F, B, 3, 3)``.
-    ``last`` carries the rotations known before the first frame (a stream, frame by frame)
-    and the returned arrays' last frame is what to carry on."""
+    identity before there is one: ``root`` ``(F, 3, 3)`` and ``local`` ``(F, B, 3, 3)``."""
     root, local = root.copy(), local.copy()
-    previous_root = np.eye(3) if last is None else last[0]
-    previous = np.broadcast_to(np.eye(3), local.shape[1:]).copy() if last is None else last[1]
+    previous_root = np.eye(3)
+    previous = np.broadcast_to(np.eye(3), local.shape[1:]).copy()
     for f in range(root.shape[0]):
         if not np.isfinite(root[f]).all():
             root[f] = previous_root
@@ -174,23 +161,13 @@ def fill_missing(root: np.ndarray, local: np.ndarray,
 
 def quaternion_from_matrix(m: np.ndarray) -> np.ndarray:
     """``(..., 4)`` unit quaternions ``(x, y, z, w)``, ``w >= 0``, of ``(..., 3, 3)``
-    rotations (the largest-component method, stable for every angle)."""
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    trace = m00 + m11 + m22
-    candidates = np.stack([
-        np.stack([1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0],
-                  m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] - m[..., 1, 2]], -1),
-        np.stack([m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22,
-                  m[..., 1, 2] + m[..., 2, 1], m[..., 0, 2] - m[..., 2, 0]], -1),
-        np.stack([m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                  1 - m00 - m11 + m22, m[..., 1, 0] - m[..., 0, 1]], -1),
-        np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                  m[..., 1, 0] - m[..., 0, 1], 1 + trace], -1),
-    ], -2)
-    best = np.argmax(np.stack([m00, m11, m22, trace], -1), axis=-1)
-    q = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
-    q = _unit(q)
-    return np.where(q[..., 3:] < 0, -q, q)
+    rotations (the largest-component method, stable at every angle; the compiled one VMC
+    uses)."""
+    from .kernel import quaternions
+
+    m = np.asarray(m, dtype=np.float64)
+    flat = np.ascontiguousarray(m.reshape(-1, 3, 3))
+    return quaternions(flat).reshape(m.shape[:-2] + (4,))
 
 
 def matrix_from_quaternion(q: np.ndarray) -> np.ndarray:
