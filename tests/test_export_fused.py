@@ -48,3 +48,36 @@ def test_a_simulated_recording_is_fused_then_exported_as_the_fused_csv_is(
     known = np.isfinite(error) & np.isfinite(stretch)
     assert known.mean() > 0.9
     assert (error[known] <= stretch[known] + 1e-6).all()
+
+
+def test_a_fused_recording_exported_as_c3d_has_the_fusions_uncertainty_as_residuals(
+        tmp_path_factory, tmp_path):
+    """Fused in the export, each point's C3D residual is its estimate's spread (the RMS
+    per-axis σ of the filter's covariance), in mm: positive wherever there is a point, -1
+    where there is none, and larger for the hands and feet (seen worse) than the torso."""
+    import ezc3d
+
+    from skelfuse.fusion.fuser import Fuser
+    from skelfuse.io import read_file
+
+    sim = simulate_folder(tmp_path_factory, "thesis-90", "--export", "csv")
+    recording = read_file(sim / "recording.skf")
+    assert main(["export", str(sim / "recording.skf"), "-o", str(tmp_path / "f.c3d")]) == 0
+    data = ezc3d.c3d(str(tmp_path / "f.c3d"))
+    residuals = data["data"]["meta_points"]["residuals"][0]  # (J, T) mm
+    valid = np.isfinite(data["data"]["points"][:3]).all(axis=0)
+    assert (residuals[valid] > 0).all() and (residuals[~valid] == -1).all()
+    skeleton = recording.streams()[0].skeleton
+    torso = [skeleton.index(n) for n in ("SpineBase", "SpineMid", "SpineShoulder")]
+    ends = [skeleton.index(n) for n in ("HandLeft", "HandRight", "FootLeft", "FootRight")]
+    typical = np.median(residuals[valid])
+    assert 1.0 < typical < 60.0
+    assert np.median(residuals[ends][valid[ends]]) > np.median(residuals[torso][valid[torso]])
+    # the chunks the fuser hands its sinks carry the spreads, NaN exactly where no estimate
+    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                  recording.calibration)
+    for chunk in fuser.chunks(recording):
+        occupied = chunk.ids >= 0
+        estimated = np.isfinite(chunk.positions).all(axis=-1) & occupied[..., None]
+        assert chunk.spreads is not None
+        assert (np.isfinite(chunk.spreads) == estimated).all()

@@ -5,9 +5,11 @@ Each joint is one marker labelled with its joint name; positions are the fused j
 skelfuse's world frame (right-handed, y up: OpenSim's convention; Nexus, which is z up,
 turns it on import), in millimetres by default as both formats are usually read.
 
-The fused CSV carries no uncertainty, so a C3D point's residual is 0 where the joint has an
-estimate and -1 (the C3D mark of a missing point) where it has none; a TRC leaves a missing
-marker's fields empty.
+A C3D point's residual is the joint's uncertainty, the RMS per-axis standard deviation of
+the fused position (the filter's covariance), when the export fused the recording itself; a
+fused CSV carries no uncertainty, so from one the residual is 0 where the joint has an
+estimate. Where it has none the residual is -1, the C3D mark of a missing point; a TRC
+leaves a missing marker's fields empty.
 """
 
 from __future__ import annotations
@@ -35,10 +37,13 @@ def _scale(units: str) -> float:
 
 
 def write_c3d(path: str | PathLike[str], positions: np.ndarray, rate: float,
-              labels: Sequence[str], units: str = "mm") -> None:
+              labels: Sequence[str], units: str = "mm",
+              spreads: np.ndarray | None = None) -> None:
     """Write a C3D file of ``positions`` ``(T, J, 3)`` metres, world frame, one frame every
-    ``1 / rate`` s, NaN where missing; points labelled ``labels``. Atomic: written beside
-    ``path`` and moved into place. Needs ``ezc3d`` (``pip install 'skelfuse[export]'``)."""
+    ``1 / rate`` s, NaN where missing; points labelled ``labels``; ``spreads`` ``(T, J)``
+    metres, each point's uncertainty, are its residuals (in ``units``; 0 where unknown, -1
+    where the point is missing). Atomic: written beside ``path`` and moved into place.
+    Needs ``ezc3d`` (``pip install 'skelfuse[export]'``)."""
     try:
         import ezc3d
     except ImportError:
@@ -54,7 +59,10 @@ def write_c3d(path: str | PathLike[str], positions: np.ndarray, rate: float,
     c3d["parameters"]["POINT"]["LABELS"]["value"] = list(labels)
     c3d["parameters"]["POINT"]["UNITS"]["value"] = [units]
     c3d["data"]["points"] = points
-    c3d["data"]["meta_points"] = {"residuals": np.where(missing, -1.0, 0.0)[None]}
+    residuals = np.zeros(missing.shape)
+    if spreads is not None:
+        residuals = np.nan_to_num(np.asarray(spreads, np.float64).T / scale, nan=0.0)
+    c3d["data"]["meta_points"] = {"residuals": np.where(missing, -1.0, residuals)[None]}
     folder = os.path.dirname(os.path.abspath(path))
     handle, temporary = tempfile.mkstemp(suffix=".c3d", prefix=".skelfuse-", dir=folder)
     os.close(handle)

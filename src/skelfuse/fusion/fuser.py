@@ -179,8 +179,9 @@ class Fuser:
     def _fuse_block(self, raw, post: PostProcess, store: bool) -> Iterator[FusedChunk]:
         """The stages after sync for a block of framesets, through ``post``."""
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
-        out, out_ids, lagged, lagged_ids, stored = self._advance(prepared, store=store)
-        yield from post.push(prepared.tick_times, out, out_ids, lagged, lagged_ids, stored)
+        out = self._advance(prepared, store=store)
+        yield from post.push(prepared.tick_times, out.positions, out.person_ids, out.lagged,
+                             out.lagged_ids, _stored(out), out.spreads, out.lagged_spreads)
 
     def listen(self, **options) -> Synchroniser:
         """Start taking camera frames one at a time (:meth:`push`, :meth:`poll`): a
@@ -289,17 +290,22 @@ class Fuser:
                              f"fuser's {self.cameras}")
 
     def _advance(self, prepared: Observations, store: bool):
-        out = state.advance(self._topology, self._params, self._state, prepared, self.config,
-                            self.skeleton, store)
-        stored = {"xs_f": out.filtered_x, "ps_f": out.filtered_pc, "xs_p": out.predicted_x,
-                  "ps_p": out.predicted_pc, "dts": out.dts}
-        return out.positions, out.person_ids, out.lagged, out.lagged_ids, stored
+        return state.advance(self._topology, self._params, self._state, prepared, self.config,
+                             self.skeleton, store)
+
+
+def _stored(out) -> dict:
+    """What the offline smoother keeps of the tick loop's output."""
+    return {"xs_f": out.filtered_x, "ps_f": out.filtered_pc, "xs_p": out.predicted_x,
+            "ps_p": out.predicted_pc, "dts": out.dts}
 
 
 def _frame(chunk: FusedChunk) -> FusedFrame:
     """A one-tick chunk as the fused frame of the people present."""
     present = chunk.ids[0] >= 0
-    return FusedFrame(float(chunk.times[0]), chunk.positions[0, present], chunk.ids[0, present])
+    spreads = None if chunk.spreads is None else chunk.spreads[0, present]
+    return FusedFrame(float(chunk.times[0]), chunk.positions[0, present], chunk.ids[0, present],
+                      spreads)
 
 
 def fuse_recording(

@@ -57,13 +57,16 @@ class PostProcess:
         self._held: FusedChunk | None = None  # the last tick, waiting for its lagged estimate
         self._window: list = []  # RTS: (chunk, stored) not yet emitted
 
-    def push(self, times, out, out_ids, lagged, lagged_ids, stored) -> Iterator[FusedChunk]:
-        """One chunk of the tick loop's output; yields the chunks now final."""
+    def push(self, times, out, out_ids, lagged, lagged_ids, stored, spreads=None,
+             lagged_spreads=None) -> Iterator[FusedChunk]:
+        """One chunk of the tick loop's output; yields the chunks now final. ``spreads``
+        and ``lagged_spreads`` ``(K, S, J)`` go with ``out`` and ``lagged`` (the smoother's
+        output has none)."""
         if self.smooth:
             yield from self._smooth(FusedChunk(times, out, out_ids), stored, final=False)
             return
         if not self.lag:
-            yield self._finish(FusedChunk(times, out, out_ids))
+            yield self._finish(FusedChunk(times, out, out_ids, spreads))
             return
         # tick k's estimate is the one smoothed at tick k + 1, where the slot holds the same
         # person; the last tick waits for the next chunk's first
@@ -71,16 +74,25 @@ class PostProcess:
         positions[:-1] = lagged[1:]
         same = lagged_ids[1:] == out_ids[:-1]
         positions[:-1][~same] = out[:-1][~same]
-        current = FusedChunk(times, positions, out_ids)
+        spread = None
+        if spreads is not None:
+            spread = spreads.copy()
+            spread[:-1] = lagged_spreads[1:]
+            spread[:-1][~same] = spreads[:-1][~same]
+        current = FusedChunk(times, positions, out_ids, spread)
         if self._held is not None:
             held = self._held
             keep = lagged_ids[0] == held.ids[0]
             held.positions[0][keep] = lagged[0][keep]
+            if held.spreads is not None and lagged_spreads is not None:
+                held.spreads[0][keep] = lagged_spreads[0][keep]
             yield self._finish(held)
         # (copies: online, the loop's output buffers are reused by the next step)
-        self._held = FusedChunk(times[-1:].copy(), out[-1:].copy(), out_ids[-1:].copy())
+        self._held = FusedChunk(times[-1:].copy(), out[-1:].copy(), out_ids[-1:].copy(),
+                                None if spreads is None else spreads[-1:].copy())
         if len(current) > 1:
-            yield self._finish(FusedChunk(times[:-1], positions[:-1], out_ids[:-1]))
+            yield self._finish(FusedChunk(times[:-1], positions[:-1], out_ids[:-1],
+                                          None if spread is None else spread[:-1]))
 
     def flush(self) -> Iterator[FusedChunk]:
         """What is still waiting once the last chunk is in."""
@@ -97,7 +109,8 @@ class PostProcess:
         held = self._held
         twin._held = None if held is None else FusedChunk(held.times.copy(),
                                                           held.positions.copy(),
-                                                          held.ids.copy())
+                                                          held.ids.copy(),
+                                                          _copy(held.spreads))
         twin._window = list(self._window)
         if self.baseline is not None:  # its state is replaced at each step, never changed
             twin.baseline = copy.copy(self.baseline)
@@ -154,6 +167,10 @@ class PostProcess:
             tail.ids[:, slots] = ids[rest]
             self._window = [(tail, {key: value[rest] for key, value in kept.items()}, slots)]
         yield FusedChunk(times[:emit], positions, all_ids)
+
+
+def _copy(values: np.ndarray | None) -> np.ndarray | None:
+    return None if values is None else values.copy()
 
 
 class _PersonSmoother:

@@ -342,7 +342,9 @@ def _outputs(ticks_n: int, people: int, joints: int, store: bool) -> Outputs:
         positions=np.empty((ticks_n, people, joints, 3)),
         person_ids=np.empty((ticks_n, people), np.int64),
         lagged=np.empty((ticks_n, people, joints, 3)),
-        lagged_ids=np.empty((ticks_n, people), np.int64), store=store,
+        lagged_ids=np.empty((ticks_n, people), np.int64),
+        spreads=np.empty((ticks_n, people, joints)),
+        lagged_spreads=np.empty((ticks_n, people, joints)), store=store,
         filtered_x=np.zeros((*shape, 6)), filtered_pc=np.zeros((*shape, 6, 6)),
         predicted_x=np.zeros((*shape, 6)), predicted_pc=np.zeros((*shape, 6, 6)),
         dts=np.zeros(shape[:2]))

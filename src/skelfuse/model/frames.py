@@ -53,11 +53,15 @@ class FusedFrame:
         ``(N, J, 3)`` metres, world frame, for the N people present; NaN joints not estimated.
     person_ids:
         ``(N,)`` stable person ids.
+    spreads:
+        ``(N, J)`` metres, each joint's uncertainty (the RMS per-axis standard deviation of
+        its position), NaN where none; None where the source gives none.
     """
 
     time: float
     positions: np.ndarray
     person_ids: np.ndarray
+    spreads: np.ndarray | None = None
 
 
 @dataclass
@@ -72,11 +76,16 @@ class FusedChunk:
         ``(K, S, J, 3)`` metres, world frame; NaN where a joint or slot has no estimate.
     ids:
         ``(K, S)`` int64 person id in each slot, -1 where none.
+    spreads:
+        ``(K, S, J)`` metres, each joint's uncertainty (the RMS per-axis standard deviation
+        of its position), NaN where none; None where the source gives none (a fused CSV,
+        the RTS smoother's output).
     """
 
     times: np.ndarray
     positions: np.ndarray
     ids: np.ndarray
+    spreads: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.times.shape[0])
@@ -106,6 +115,22 @@ class PoseCollector:
     def add(self, chunk: FusedChunk) -> None:
         self.order.update(chunk.ids)
         self.chunks.append(chunk)
+
+    def spreads(self) -> np.ndarray | None:
+        """``(T, P, J)`` metres, the joints' uncertainties in :meth:`sequence`'s layout
+        (NaN where none), or None when a chunk carried none."""
+        if not self.chunks or any(c.spreads is None for c in self.chunks):
+            return None
+        ranks = self.order.rank
+        ticks = sum(len(c) for c in self.chunks)
+        out = np.full((ticks, len(ranks), self.skeleton.n_joints), np.nan)
+        start = 0
+        for chunk in self.chunks:
+            k, s = np.nonzero(chunk.ids >= 0)
+            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
+            out[start + k, columns] = chunk.spreads[k, s]
+            start += len(chunk)
+        return out
 
     def sequence(self) -> PoseSequence:
         ranks = self.order.rank

@@ -5,7 +5,8 @@ The whole take is gathered, then each person is written on :meth:`ExportSink.clo
 rest skeleton is the person's median over their frames, so it cannot be written as the
 frames come. A person's file runs from their first frame to their last, at the fused rate;
 frames in between where they are missing keep their last pose (BVH) or mark the markers
-missing (C3D, TRC).
+missing (C3D, TRC). Fused here (a recording exported), each joint's uncertainty comes along
+and becomes its C3D residual.
 """
 
 from __future__ import annotations
@@ -90,11 +91,13 @@ class ExportSink(BaseSink):
         collector, self._collector = self._collector, None
         if collector is None or error is not None:
             return
-        self.write_sequence(collector.sequence(), self._rate)
+        self.write_sequence(collector.sequence(), self._rate, collector.spreads())
 
-    def write_sequence(self, sequence: PoseSequence, rate: float | None = None) -> None:
+    def write_sequence(self, sequence: PoseSequence, rate: float | None = None,
+                       spreads: np.ndarray | None = None) -> None:
         """Write the people of ``sequence`` (what :meth:`close` does with the frames
-        gathered)."""
+        gathered); ``spreads`` ``(T, P, J)`` metres, the joints' uncertainties where known
+        (a C3D's residuals)."""
         from ..animation.rig import rig_for
 
         if not len(sequence.timestamps):
@@ -102,6 +105,7 @@ class ExportSink(BaseSink):
         rate = rate or _rate_of(sequence.timestamps, self.path)
         rig = rig_for(sequence.skeleton)
         grid = _on_grid(sequence.timestamps, sequence.positions, rate)
+        spread_grid = None if spreads is None else _on_grid(sequence.timestamps, spreads, rate)
         present = np.isfinite(grid).all(axis=-1).any(axis=-1)  # (T, P)
         ids = sequence.person_ids.tolist()
         if self.person is not None:
@@ -124,11 +128,13 @@ class ExportSink(BaseSink):
         for person, path in paths.items():
             column = ids.index(person)
             frames = np.flatnonzero(present[:, column])
-            positions = grid[frames[0]: frames[-1] + 1, column]
-            self._write_one(path, positions, rate, rig)
+            span = slice(frames[0], frames[-1] + 1)
+            spread = None if spread_grid is None else spread_grid[span, column]
+            self._write_one(path, grid[span, column], rate, rig, spread)
             self.written[person] = path
 
-    def _write_one(self, path: str, positions: np.ndarray, rate: float, rig) -> None:
+    def _write_one(self, path: str, positions: np.ndarray, rate: float, rig,
+                   spreads: np.ndarray | None) -> None:
         if self.ext == ".bvh":
             from ..animation.bvh import write_bvh
             from ..animation.rest import learn_rest
@@ -137,7 +143,7 @@ class ExportSink(BaseSink):
         elif self.ext == ".c3d":
             from ..animation.markers import write_c3d
 
-            write_c3d(path, positions, rate, rig.skeleton.joint_names, self.units)
+            write_c3d(path, positions, rate, rig.skeleton.joint_names, self.units, spreads)
         else:
             from ..animation.markers import write_trc
 

@@ -100,17 +100,19 @@ class BaseSink:
 
 def chunk_of(frame: FusedFrame) -> FusedChunk:
     """``frame`` as a chunk of one tick, its N people in slots 0 to N-1."""
+    spreads = None if frame.spreads is None else np.asarray(frame.spreads)[np.newaxis]
     return FusedChunk(np.array([frame.time], np.float64),
                       np.asarray(frame.positions, np.float64)[np.newaxis],
-                      np.asarray(frame.person_ids, np.int64)[np.newaxis])
+                      np.asarray(frame.person_ids, np.int64)[np.newaxis], spreads)
 
 
 def frames_of(chunk: FusedChunk) -> Iterator[FusedFrame]:
     """Each tick of ``chunk`` as a frame: the slots that hold a person, in slot order."""
     for k in range(len(chunk)):
         present = chunk.ids[k] >= 0
+        spreads = None if chunk.spreads is None else chunk.spreads[k, present]
         yield FusedFrame(float(chunk.times[k]), chunk.positions[k, present],
-                         chunk.ids[k, present])
+                         chunk.ids[k, present], spreads)
 
 
 class Tally:

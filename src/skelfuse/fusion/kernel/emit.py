@@ -2,6 +2,8 @@
 
 A joint is output while it was measured within ``max_prediction`` seconds and its position
 variance stays under ``max_variance``; else it is forgotten until a report starts it again.
+With each estimate goes its spread, the RMS per-axis standard deviation of its position
+(the Kalman covariance, the particle cloud's, or with no filter the measurement's).
 The previous tick's estimate, smoothed with this tick's (one Rauch–Tung–Striebel step,
 :func:`~.kalman.smooth_previous`) and bone-constrained, is the fixed-lag output.
 """
@@ -34,6 +36,21 @@ def _drop_impossible(pose, core, radius, seen, far):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
+def _spread(pc):
+    """RMS per-axis standard deviation (m) of a position covariance ``pc[:3, :3]``."""
+    return np.sqrt(max(pc[0, 0] + pc[1, 1] + pc[2, 2], 0.0) / 3.0)
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _blank_spreads(pose, spreads):
+    """No spread where ``pose`` ``(J, 3)`` has no joint (forgotten, or dropped as
+    impossible)."""
+    for j in range(pose.shape[0]):
+        if np.isnan(pose[j, 0]):
+            spreads[j] = np.nan
+
+
+@njit(cache=True, no_cpython_wrapper=True)
 def emit_absent(k, p, lag, outputs, topology, params, cloud):
     """Slot ``p`` holds nobody at tick ``k``: no estimate, and the lagged output is the
     previous tick's estimate as it was (nothing follows it to smooth with)."""
@@ -50,9 +67,12 @@ def emit_absent(k, p, lag, outputs, topology, params, cloud):
         for a in range(3):
             positions[k, p, j, a] = np.nan
             lagged[k, p, j, a] = x[p, j, a] if ok[p, j] else np.nan
+        outputs.spreads[k, p, j] = np.nan
+        outputs.lagged_spreads[k, p, j] = _spread(lag.pc[p, j]) if ok[p, j] else np.nan
         ok[p, j] = False
     _drop_impossible(lagged[k, p:p + 1], topology.core, params.body_radius, cloud.seen,
                      cloud.far)
+    _blank_spreads(lagged[k, p], outputs.lagged_spreads[k, p])
     lag_person_ids[p] = -1
 
 
@@ -102,9 +122,13 @@ def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, l
         root_seen[p, 1] = tracks_x[p, root, 2]
         root_seen_time[p] = t
     _forget_stale(t, p, tracks, params)
+    spreads = outputs.spreads
+    lagged_spreads = outputs.lagged_spreads
     for j in range(init.shape[1]):
         for a in range(3):
             positions[k, p, j, a] = tracks_x[p, j, a] if init[p, j] else np.nan
+        spreads[k, p, j] = _spread(tracks_pc[p, j]) if init[p, j] else np.nan
+        lagged_spreads[k, p, j] = _spread(lag_pc[p, j]) if ok[p, j] else np.nan
     lagged_ids[k, p] = lag_person_ids[p]
     # with no filter there is no motion model to smooth with: the previous tick as it was
     same = lag_person_ids[p] == people_person_ids[p] and params.filter != FILTER_NONE
@@ -118,6 +142,8 @@ def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, l
                      cloud.far)
     _drop_impossible(lagged[k, p:p + 1], topology.core, params.body_radius, cloud.seen,
                      cloud.far)
+    _blank_spreads(positions[k, p], spreads[k, p])
+    _blank_spreads(lagged[k, p], lagged_spreads[k, p])
     lag_person_ids[p] = people_person_ids[p]
     for j in range(init.shape[1]):
         ok[p, j] = init[p, j]

@@ -223,6 +223,8 @@ class Outputs(NamedTuple):
     person_ids: np.ndarray  # (K, P) int64, -1 none
     lagged: np.ndarray  # (K, P, J, 3) the previous tick, smoothed with this one
     lagged_ids: np.ndarray  # (K, P) int64
+    spreads: np.ndarray  # (K, P, J) m, each estimate's RMS per-axis σ; NaN none
+    lagged_spreads: np.ndarray  # (K, P, J) m, the lagged estimates' (before smoothing)
     store: bool
     filtered_x: np.ndarray  # (K, P, J, 6) the filter's own states, before constraints
     filtered_pc: np.ndarray  # (K, P, J, 6, 6)
