@@ -122,6 +122,7 @@ def test_a_bvh_in_centimetres_is_read_back_by_the_bvh_package(tmp_path, fused, w
     assert np.mean(errors) < TOLERANCE
 
 
+@pytest.mark.filterwarnings("ignore:No analog data")  # c3d's note: a marker file has none
 def test_a_c3d_is_read_by_ezc3d_and_by_c3d_with_labels_rate_and_missing_points(
         tmp_path, fused, walk):
     ezc3d = pytest.importorskip("ezc3d", reason="ezc3d (the export extra) writes C3D")
@@ -222,3 +223,25 @@ def test_the_export_sink_is_what_open_sink_gives_for_the_extensions(tmp_path, wa
         sink.write_chunk(chunk)
         raise RuntimeError("the fusing failed")
     assert not (tmp_path / "b.trc").exists()  # an error leaves no file
+
+
+def test_the_first_bvh_export_says_it_compiles_and_the_next_does_not(tmp_path, fused):
+    """With numba's cache empty (a fresh NUMBA_CACHE_DIR), the first run says once that it
+    compiles the animation kernel; the second loads it and says nothing of it."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def run(name: str) -> str:
+        done = subprocess.run([sys.executable, "-m", "skelfuse", "export", str(fused), "-o",
+                               str(tmp_path / name), "--person", "4"], env=env,
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        return done.stderr
+
+    first = run("a.bvh")
+    assert first.count("compiling the animation kernel, first run only") == 1
+    assert "compiling" not in run("b.bvh")
+    assert (tmp_path / "a.bvh").read_text() == (tmp_path / "b.bvh").read_text()

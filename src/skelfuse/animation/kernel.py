@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["solve_frames"]
+__all__ = ["KERNELS", "quaternions", "solve_frames", "unity_frames"]
 
 
 @njit(cache=True)
@@ -257,3 +257,7 @@ def _index(values, value):
         if values[i] == value:
             return i
     return -1
+
+
+#: The compiled entry points (for the cache check before a first run).
+KERNELS = (solve_frames, unity_frames, quaternions)

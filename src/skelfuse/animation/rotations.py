@@ -35,6 +35,7 @@ from .rig import TWIST_SINE_SURE, TWIST_SINE_UNSURE, Rig
 
 __all__ = [
     "Pose",
+    "compile_kernels",
     "fill_missing",
     "forward_kinematics",
     "local_rotations",
@@ -178,3 +179,17 @@ def matrix_from_quaternion(q: np.ndarray) -> np.ndarray:
         np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
         np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
+
+
+def compile_kernels() -> None:
+    """Compile the solve's kernels, or load them from numba's cache (one signature serves
+    every rig), so the first frame does not wait for them: about 4 s the first time."""
+    from .rig import rig_for
+    from .vmc import VmcEncoder
+
+    rig = rig_for("kinect_v2")
+    positions = rig.skeleton.bone_lengths[:, None] * rig.rest  # any finite pose will do
+    joints = np.zeros((1, rig.skeleton.n_joints, 3))
+    joints[0, rig.tails] = positions
+    VmcEncoder(rig).poses(joints)
+    quaternion_from_matrix(np.eye(3)[None])

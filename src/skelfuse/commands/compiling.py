@@ -14,10 +14,11 @@ import threading
 import time
 from typing import TextIO
 
-__all__ = ["COMPILING", "CompileNote"]
+__all__ = ["COMPILING", "COMPILING_ANIMATION", "CompileNote", "warm_animation"]
 
 #: What a command says when it compiles.
 COMPILING = "compiling the fusion kernel, first run only"
+COMPILING_ANIMATION = "compiling the animation kernel, first run only"
 
 
 class CompileNote:
@@ -29,8 +30,8 @@ class CompileNote:
     ``refresh`` those between rewrites of the line on a terminal."""
 
     def __init__(self, command: str, stream: TextIO | None = None, interval: float = 10.0,
-                 refresh: float = 1.0) -> None:
-        self.command, self.stream = command, stream
+                 refresh: float = 1.0, what: str = COMPILING) -> None:
+        self.command, self.stream, self.what = command, stream, what
         self.interval, self.refresh = interval, refresh
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -48,7 +49,7 @@ class CompileNote:
         while not self._stop.wait(self.refresh if terminal else self.interval):
             elapsed = time.monotonic() - self._begin
             if terminal:
-                print(f"\rskelfuse {self.command}: {COMPILING} ... {elapsed:.0f} s", end="",
+                print(f"\rskelfuse {self.command}: {self.what} ... {elapsed:.0f} s", end="",
                       file=self._out(), flush=True)
             else:
                 print(f"skelfuse {self.command}: compiling, {elapsed:.0f} s so far",
@@ -58,7 +59,7 @@ class CompileNote:
         self._begin = time.monotonic()
         self._stop.clear()
         end = "" if self._terminal() else "\n"
-        print(f"skelfuse {self.command}: {COMPILING}", end=end, file=self._out(), flush=True)
+        print(f"skelfuse {self.command}: {self.what}", end=end, file=self._out(), flush=True)
         self._thread = threading.Thread(target=self._show, name="compile-note", daemon=True)
         self._thread.start()
         return self
@@ -68,5 +69,19 @@ class CompileNote:
         if self._thread is not None:
             self._thread.join()
         if self._terminal():  # end the updating line with the time it took
-            print(f"\rskelfuse {self.command}: {COMPILING} ... "
+            print(f"\rskelfuse {self.command}: {self.what} ... "
                   f"{time.monotonic() - self._begin:.0f} s", file=self._out(), flush=True)
+
+
+def warm_animation(command: str) -> None:
+    """Compile the bone-rotation kernels (or load them from numba's cache) before the first
+    frame needs them, saying so (:data:`COMPILING_ANIMATION`) when they compile."""
+    from ..animation.kernel import KERNELS
+    from ..animation.rotations import compile_kernels
+    from ..fusion.warmup import cached
+
+    if all(cached(kernel) for kernel in KERNELS):
+        compile_kernels()
+        return
+    with CompileNote(command, what=COMPILING_ANIMATION):
+        compile_kernels()

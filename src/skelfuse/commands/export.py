@@ -37,7 +37,11 @@ def run(args: argparse.Namespace) -> int:
     from .fuse import _is_live, fusion_config
 
     refuse_inputs(args.output, [*args.inputs, args.calibration, args.config])
-    sink = ExportSink(args.output, person=args.person, units=args.units)
+    from .compiling import warm_animation
+
+    bvh = args.output.lower().endswith(".bvh")
+    sink = ExportSink(args.output, person=args.person, units=args.units,
+                      prepare=(lambda: warm_animation("export")) if bvh else None)
     if len(args.inputs) == 1 and _estimate(args.inputs[0]):
         from ..evaluation.report import read_estimate
 
@@ -48,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
 
         data = read_live(args.inputs[0])
         stored = None if args.config else stored_config(data)
-        replay_to(data, sink, fusion_config(args, stored))
+        config = fusion_config(args, stored)
+        # the recorded retunes hold for the stored configuration, not for one given here
+        replay_to(data, sink, config, retuned=stored is not None and config == stored)
     else:
         from .compiling import CompileNote
         from .fuse import fuse_files

@@ -164,6 +164,10 @@ def run(args: argparse.Namespace) -> int:
     from .compiling import CompileNote
 
     warm_up(config, note=CompileNote("live"))  # before any stream: the loop never waits on it
+    if args.vmc is not None:
+        from .compiling import warm_animation
+
+        warm_animation("live")
     if viewer is not None:
         console.out(f"viewer: {viewer.url}")
     try:

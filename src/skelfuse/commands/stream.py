@@ -27,6 +27,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("no frames to stream", args.input)
     present = np.isfinite(sequence.positions).all(axis=-1).any(axis=-1)  # (T, P)
     sink = VmcSink(args.vmc, people=args.vmc_people)
+    from .compiling import warm_animation
+
+    warm_animation("stream")
     stopped = []
     on_stop_signals(lambda: stopped.append(True))
     period = float(np.median(np.diff(times))) if len(times) > 1 else 0.0

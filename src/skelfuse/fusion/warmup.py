@@ -30,7 +30,7 @@ from .fuser import Fuser
 from .kernel import glitches
 from .kernel import ticks as kernel
 
-__all__ = ["WarmUp", "entry_points", "needs_compiling", "warm_up"]
+__all__ = ["WarmUp", "cached", "entry_points", "needs_compiling", "warm_up"]
 
 
 @dataclass(frozen=True)
@@ -92,6 +92,14 @@ def _cached(dispatcher, config: FusionConfig) -> bool:
                    for key, name in overloads.items())
     except (AttributeError, IndexError, TypeError, ValueError, OSError):
         return False
+
+
+def cached(dispatcher) -> bool:
+    """Whether a compiled function other than the tick loop (the animation kernels) has
+    code in this process or in numba's on-disk cache, as :func:`needs_compiling` tells."""
+    if numba.config.DISABLE_JIT:
+        return True
+    return _cached(dispatcher, None)
 
 
 def needs_compiling(*configs: FusionConfig) -> bool:

@@ -12,6 +12,7 @@ and becomes its C3D residual.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from os import PathLike, fspath
 
 import numpy as np
@@ -53,6 +54,9 @@ class ExportSink(BaseSink):
         Write only this person id (to ``path`` itself).
     units:
         ``m``, ``cm`` or ``mm`` (default: metres for BVH, millimetres for C3D and TRC).
+    prepare:
+        Called once, after the input is checked and before the first file is written (the
+        command compiles the rotation kernels there, saying so).
 
     Attributes
     ----------
@@ -63,7 +67,7 @@ class ExportSink(BaseSink):
     """
 
     def __init__(self, path: str | PathLike[str], person: int | None = None,
-                 units: str | None = None) -> None:
+                 units: str | None = None, prepare: Callable[[], None] | None = None) -> None:
         self.path = fspath(path)
         self.ext = os.path.splitext(self.path)[1].lower()
         if self.ext not in EXPORT_FORMATS:
@@ -75,6 +79,7 @@ class ExportSink(BaseSink):
             raise InputError(f"--units {self.units}: a {self.ext} file is written in "
                              f"{' or '.join(allowed)}", self.path)
         self.person = person
+        self.prepare = prepare
         self.written: dict[int, str] = {}
         self.skipped: dict[int, int] = {}
         self._collector: PoseCollector | None = None
@@ -125,6 +130,8 @@ class ExportSink(BaseSink):
                                  f"{MIN_SECONDS:g} s", self.path)
         paths = person_paths(self.path, chosen) if self.person is None else {
             self.person: self.path}
+        if self.prepare is not None:
+            self.prepare()
         for person, path in paths.items():
             column = ids.index(person)
             frames = np.flatnonzero(present[:, column])
