@@ -34,11 +34,10 @@ def _estimate(path: str) -> bool:
 def run(args: argparse.Namespace) -> int:
     from ..io.atomic import refuse_inputs
     from ..sinks.animation import ExportSink
+    from .compiling import warm_animation
     from .fuse import _is_live, fusion_config
 
     refuse_inputs(args.output, [*args.inputs, args.calibration, args.config])
-    from .compiling import warm_animation
-
     bvh = args.output.lower().endswith(".bvh")
     sink = ExportSink(args.output, person=args.person, units=args.units,
                       prepare=(lambda: warm_animation("export")) if bvh else None)

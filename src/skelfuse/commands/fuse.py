@@ -139,9 +139,8 @@ def fuse_files(
     ``notify(None)`` as it ends; ``compile_note`` (a context manager) is entered while the
     fusion kernels compile, before any frame is fused (not when they only load from numba's
     cache). ``output`` is a target :func:`~skelfuse.sinks.open_sink` knows (or a sink); a
-    ``.csv`` name
-    or ``-`` is the fused-skeleton CSV (INTERFACES.md): world frame, metres. A run that would
-    write no estimate at all raises :class:`InputError` and writes nothing.
+    ``.csv`` name or ``-`` is the fused-skeleton CSV (INTERFACES.md): world frame, metres. A
+    run that would write no estimate at all raises :class:`InputError` and writes nothing.
     """
     from ..fusion.fuser import Fuser
     from ..fusion.warmup import warm_up

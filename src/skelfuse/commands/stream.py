@@ -18,6 +18,7 @@ def run(args: argparse.Namespace) -> int:
     from ..model.frames import FusedFrame
     from ..sinks import open_sink
     from ..sinks.vmc import VmcSink
+    from .compiling import warm_animation
 
     if not args.speed > 0:
         raise InputError(f"--speed must be positive, got {args.speed:g}")
@@ -27,8 +28,6 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("no frames to stream", args.input)
     present = np.isfinite(sequence.positions).all(axis=-1).any(axis=-1)  # (T, P)
     sink = VmcSink(args.vmc, people=args.vmc_people)
-    from .compiling import warm_animation
-
     warm_animation("stream")
     stopped = []
     on_stop_signals(lambda: stopped.append(True))
