@@ -62,10 +62,15 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("export takes one fused CSV, or camera recordings to fuse: "
                              "not fused skeletons among several inputs")
         print(f"skelfuse export: fusing {', '.join(args.inputs)} first", file=sys.stderr)
-        fuse_files(args.inputs, sink, calibration=args.calibration,
-                   config=fusion_config(args), calibration_seconds=args.sample,
-                   compile_note=CompileNote("export"), max_range=args.max_range,
-                   out_of_range=args.out_of_range)
+        result = fuse_files(args.inputs, sink, calibration=args.calibration,
+                            config=fusion_config(args), calibration_seconds=args.sample,
+                            compile_note=CompileNote("export"), max_range=args.max_range,
+                            out_of_range=args.out_of_range)
+        if result.calibrated_here:
+            verdict = result.calibration.extra["quality"]["verdict"]
+            print(f"skelfuse export: no calibration given: calibrated from the skeletons "
+                  f"first (verdict {verdict}; save one with skelfuse calibrate)",
+                  file=sys.stderr)
     for person, frames in sink.skipped.items():
         print(f"skelfuse export: left out person {person}, seen for {frames} frame(s) only "
               "(name them with --person to write them)", file=sys.stderr)
