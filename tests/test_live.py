@@ -393,12 +393,12 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(walk,
 
 def test_live_vmc_sends_what_stream_of_its_csv_sends(rig, tmp_path):
     """``live --vmc`` beside ``--csv``: a receiver on loopback gets every fused frame as
-    VMC, and ``skelfuse stream`` of that CSV sends the same datagrams, byte for byte; the
-    session's recording exports as its CSV does."""
+    VMC, and ``skelfuse stream`` of that CSV, or of the session's recording, sends the same
+    datagrams, byte for byte; the recording exports as its CSV does."""
     from skelfuse.commands.main import main
     from udp import Receiver
 
-    live, again = Receiver(), Receiver()
+    live, again, replayed = Receiver(), Receiver(), Receiver()
     nodes = _nodes(rig, "cam1", "cam2", "cam3")
     try:
         hub = _hub(rig, tmp_path, 6, "--vmc", f"127.0.0.1:{live.port}", "--record",
@@ -411,6 +411,10 @@ def test_live_vmc_sends_what_stream_of_its_csv_sends(rig, tmp_path):
         assert main(["stream", str(tmp_path / "live.csv"), "--vmc",
                      f"127.0.0.1:{again.port}", "--speed", "10"]) == 0
         assert again.wait(len(sent)) == sent
+        # and of its recording: the ticks fused again give the same datagrams
+        assert main(["stream", str(tmp_path / "live.skf"), "--vmc",
+                     f"127.0.0.1:{replayed.port}", "--speed", "10"]) == 0
+        assert replayed.wait(len(sent)) == sent
         # the live recording exports as the live CSV does
         assert main(["export", str(tmp_path / "live.skf"), "-o", str(tmp_path / "a.trc")]) == 0
         assert main(["export", str(tmp_path / "live.csv"), "-o", str(tmp_path / "b.trc")]) == 0
@@ -420,5 +424,5 @@ def test_live_vmc_sends_what_stream_of_its_csv_sends(rig, tmp_path):
         np.testing.assert_allclose(rows[0], rows[1], atol=1e-3)  # the CSV keeps 1 µm
     finally:
         _stop(nodes)
-        live.close()
-        again.close()
+        for receiver in (live, again, replayed):
+            receiver.close()

@@ -235,3 +235,32 @@ def test_live_refuses_a_bad_vmc_target_before_it_starts(capsys):
     assert "--vmc localhost: expected HOST:PORT" in err and err.count("\n") == 1
     assert main(["live", "--vmc", "127.0.0.1:39539", "--vmc-people", "0"]) == 2
     assert "--vmc-people" in capsys.readouterr().err
+
+
+def test_stream_loops_with_time_going_on_until_interrupted(tmp_path, receivers):
+    """``--loop`` sends the file again and again, each pass's times after the last (a
+    receiver sees time go on), until SIGINT ends it with status 0."""
+    import signal
+    import subprocess
+    import sys
+
+    from skelfuse.io.fused_csv import write_fused_csv
+
+    _, clip = walk_frames(1)
+    write_fused_csv(tmp_path / "short.csv", clip.timestamps[:10], clip.positions[:10, None],
+                    np.array([0]), clip.skeleton.joint_names)
+    receiver = receivers()
+    process = subprocess.Popen([sys.executable, "-m", "skelfuse", "stream",
+                                str(tmp_path / "short.csv"), "--vmc",
+                                f"127.0.0.1:{receiver.port}", "--speed", "5", "--loop"],
+                               stderr=subprocess.PIPE, text=True)
+    try:
+        receiver.wait(2 * 35, seconds=60)  # three passes and more
+    finally:
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=20)
+    assert process.returncode == 0, err
+    got = receiver.wait(70)
+    times = [frame[-1][1][0] for frame in decode(got[: len(got) - len(got) % 2])]
+    assert len(times) >= 35 and np.all(np.diff(times) > 0)
+    assert "looped" in err

@@ -255,11 +255,12 @@ def _animation_parsers(commands) -> None:
     export.set_defaults(run="export", smooth=False)
 
     stream = commands.add_parser(
-        "stream", help="replay a fused CSV to avatars over VMC, at its own pace",
-        description="Send a fused CSV's people as VMC frames (OSC over UDP), paced by their "
-        "timestamps: what skelfuse live --vmc sent, byte for byte, when the CSV is its "
-        "--csv. Runs until the file ends (or, with --loop, until interrupted).")
-    stream.add_argument("input", metavar="FUSED.csv")
+        "stream", help="replay fused people to avatars over VMC, at their own pace",
+        description="Send a fused CSV's people, or a live recording's (its ticks fused "
+        "again as fuse would), as VMC frames (OSC over UDP), paced by their timestamps: what "
+        "skelfuse live --vmc sent, byte for byte, when the file is its --csv or --record. "
+        "Runs until the file ends (or, with --loop, until interrupted).")
+    stream.add_argument("input", metavar="FUSED.csv|SESSION.skf")
     _vmc_flags(stream, required=True)
     stream.add_argument("--speed", type=_finite, default=1.0, metavar="X",
                         help="replay at X times the recorded pace (default 1)")
