@@ -92,8 +92,8 @@ def _bvh_round_trip() -> None:
 def _vmc_round_trip() -> None:
     rig = rig_for("kinect_v2")
     encoder = VmcEncoder(rig)
-    parents = rig.spec.unity_parents
-    heads = {n: (rig.skeleton.root if b < 0 else rig.heads[b]) for n, b, _ in rig.unity}
+    parents = rig.unity_parents
+    heads = dict(zip((n for n, _, _ in rig.unity), rig.unity_heads, strict=True))
     errors = []
     for clip in _clips():
         positions = load_motion(clip).positions

@@ -231,6 +231,6 @@ def test_every_rig_drives_the_unity_humanoid_bones_parents_first():
         assert names[0] == "Hips"
         for limb in ("UpperArm", "LowerArm", "Hand", "UpperLeg", "LowerLeg", "Foot"):
             assert f"Left{limb}" in names and f"Right{limb}" in names
-        parents = rig.spec.unity_parents
+        parents = rig.unity_parents
         for i, name in enumerate(names[1:], 1):
             assert names.index(parents[name]) < i

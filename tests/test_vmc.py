@@ -46,6 +46,17 @@ def walk_frames(n: int = 60):
             for k in range(n)], clip
 
 
+def sent_to(receiver: Receiver, frames, clip) -> list[bytes]:
+    """``frames`` through a :class:`VmcSink` to ``receiver``: the datagrams it got, every
+    one the sink sent."""
+    sink = VmcSink(f"127.0.0.1:{receiver.port}")
+    with open_sink(sink, clip.skeleton, rate=30.0):
+        for frame in frames:
+            sink.write(frame)
+    assert sink.frames == len(frames)
+    return receiver.wait(sink.bundles)
+
+
 def decode(datagrams: list[bytes]) -> list[list[tuple[str, list]]]:
     """The VMC frames in ``datagrams``: each a list of ``(address, params)``, split at
     ``/VMC/Ext/T``."""
@@ -97,14 +108,9 @@ def test_a_frame_is_split_into_bundles_of_at_most_1472_bytes_in_order():
 
 def test_a_receiver_on_loopback_decodes_every_bone_of_every_frame(receivers):
     frames, clip = walk_frames(60)
-    receiver = receivers()
-    sink = VmcSink(f"127.0.0.1:{receiver.port}")
-    with open_sink(sink, clip.skeleton, rate=30.0):
-        for frame in frames:
-            sink.write(frame)
-    decoded = decode(receiver.wait(sink.bundles))
+    decoded = decode(sent_to(receivers(), frames, clip))
     names = VmcEncoder(rig_for(clip.skeleton)).names
-    assert len(decoded) == len(frames) == sink.frames
+    assert len(decoded) == len(frames)
     for frame, sent in zip(decoded, frames, strict=True):
         bones = {p[0]: p[1:] for a, p in frame if a == "/VMC/Ext/Bone/Pos"}
         assert list(bones) == list(names)
@@ -122,16 +128,12 @@ def test_unity_forward_kinematics_of_the_received_bones_gives_back_the_joints(re
     from skelfuse.animation.rotations import matrix_from_quaternion
 
     frames, clip = walk_frames(40)
-    receiver = receivers()
-    sink = VmcSink(f"127.0.0.1:{receiver.port}")
-    with open_sink(sink, clip.skeleton, rate=30.0):
-        for frame in frames:
-            sink.write(frame)
+    received = sent_to(receivers(), frames, clip)
     rig = rig_for(clip.skeleton)
-    heads = {name: (rig.skeleton.root if b < 0 else rig.heads[b]) for name, b, _ in rig.unity}
-    parents = rig.spec.unity_parents
+    heads = dict(zip((name for name, _, _ in rig.unity), rig.unity_heads, strict=True))
+    parents = rig.unity_parents
     errors = []
-    for frame, sent in zip(decode(receiver.wait(sink.bundles)), frames, strict=True):
+    for frame, sent in zip(decode(received), frames, strict=True):
         world: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for address, params in frame:
             if address != "/VMC/Ext/Bone/Pos":

@@ -32,7 +32,7 @@ import numpy as np
 from ..io.atomic import atomic_open
 from .rest import RestPose
 from .rig import Rig
-from .rotations import fill_missing, local_rotations, solve
+from .rotations import held, local_rotations, solve
 
 __all__ = ["UNITS", "bvh_text", "euler_orders", "write_bvh"]
 
@@ -63,17 +63,6 @@ def _euler(matrices: np.ndarray, order: str) -> np.ndarray:
         warnings.simplefilter("ignore", UserWarning)
         angles = Rotation.from_matrix(matrices).as_euler(order, degrees=True)
     return np.unwrap(angles, period=360.0, axis=0)
-
-
-def _held(values: np.ndarray) -> np.ndarray:
-    """``(T, 3)`` with each missing row (NaN) the last known one, or the first known one
-    before there is any."""
-    known = np.isfinite(values).all(axis=1)
-    if not known.any():
-        raise ValueError("no frame has the root joint")
-    index = np.maximum.accumulate(np.where(known, np.arange(len(values)), -1))
-    index[index < 0] = np.flatnonzero(known)[0]
-    return values[index]
 
 
 def _hierarchy(rig: Rig, rest: RestPose, orders: list[str], scale: float) -> tuple[str, list]:
@@ -119,8 +108,12 @@ def bvh_text(positions: np.ndarray, rate: float, rig: Rig, rest: RestPose,
     scale = UNITS[units]
     pose = solve(positions, rig, rest.directions)
     local = local_rotations(pose, rig)
-    root, local = fill_missing(pose.root, local)
-    place = _held(positions[:, rig.skeleton.root])
+    root, local = held(pose.root, np.eye(3)), held(local, np.eye(3))
+    place = positions[:, rig.skeleton.root]
+    known = np.isfinite(place).all(axis=1)
+    if not known.any():
+        raise ValueError("no frame has the root joint")
+    place = held(place, place[np.argmax(known)])
     orders = euler_orders(rig, rest)
     hierarchy, order = _hierarchy(rig, rest, orders, scale)
     columns = [place / scale, _euler(root, ROOT_ORDER)]

@@ -210,13 +210,14 @@ def quaternions(rotations):
 
 
 @njit(cache=True)
-def unity_frames(positions, pelvis, bones, bone, parent, head, root):
+def unity_frames(positions, pelvis, bones, bone, parent, head, start):
     """Each Unity bone's local pose, in Unity's frame, ``(F, U, 7)``: position ``x y z``
     (metres) and rotation ``x y z w``.
 
     ``bone`` ``(U,)``: the rig bone behind each Unity bone (-1: the hips, whose pose is the
     pelvis's, relative to the world); ``parent`` ``(U,)``: the rig bone of its Unity parent
-    (-1: the hips); ``head`` ``(U,)``: the joint it starts at; ``root``: the pelvis's joint.
+    (-1: the hips); ``head`` ``(U,)``: the joint it starts at; ``start`` ``(U,)``: the joint
+    its Unity parent starts at.
     A local position is the bone's start from its parent's, in the parent's frame; a local
     rotation is the parent's world rotation undone. Unity is left-handed: z flips, so a
     position ``(x, y, -z)`` and a rotation ``(-x, -y, z, w)``.
@@ -237,9 +238,8 @@ def unity_frames(positions, pelvis, bones, bone, parent, head, root):
                         local[i, j] = world[i, j]
             else:
                 above = pelvis[f] if parent[u] < 0 else bones[f, parent[u]]
-                start = root if parent[u] < 0 else head[_index(bone, parent[u])]
                 for i in range(3):
-                    offset[i] -= positions[f, start, i]
+                    offset[i] -= positions[f, start[u], i]
                 _t_times(above, offset, moved)
                 for i in range(3):
                     for j in range(3):
@@ -249,14 +249,6 @@ def unity_frames(positions, pelvis, bones, bone, parent, head, root):
             out[f, u, 0], out[f, u, 1], out[f, u, 2] = moved[0], moved[1], -moved[2]
             out[f, u, 3], out[f, u, 4], out[f, u, 5], out[f, u, 6] = -q[0], -q[1], q[2], q[3]
     return out
-
-
-@njit(cache=True)
-def _index(values, value):
-    for i in range(values.shape[0]):
-        if values[i] == value:
-            return i
-    return -1
 
 
 #: The compiled entry points (for the cache check before a first run).

@@ -15,14 +15,13 @@ leaves a missing marker's fields empty.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from os import PathLike, fspath
 
 import numpy as np
 
 from ..errors import InputError
-from ..io.atomic import atomic_open
+from ..io.atomic import atomic_open, atomic_path
 
 __all__ = ["MARKER_UNITS", "trc_text", "write_c3d", "write_trc"]
 
@@ -42,13 +41,12 @@ def write_c3d(path: str | PathLike[str], positions: np.ndarray, rate: float,
     """Write a C3D file of ``positions`` ``(T, J, 3)`` metres, world frame, one frame every
     ``1 / rate`` s, NaN where missing; points labelled ``labels``; ``spreads`` ``(T, J)``
     metres, each point's uncertainty, are its residuals (in ``units``; 0 where unknown, -1
-    where the point is missing). Atomic: written beside ``path`` and moved into place.
+    where the point is missing). Atomic (:func:`~skelfuse.io.atomic.atomic_path`).
     Needs ``ezc3d`` (``pip install 'skelfuse[export]'``)."""
     try:
         import ezc3d
     except ImportError:
         raise InputError("writing C3D needs ezc3d: pip install 'skelfuse[export]'") from None
-    path = fspath(path)
     scale = _scale(units)
     points = np.ones((4, positions.shape[1], positions.shape[0]))
     points[:3] = np.transpose(positions, (2, 1, 0)) / scale
@@ -63,19 +61,8 @@ def write_c3d(path: str | PathLike[str], positions: np.ndarray, rate: float,
     if spreads is not None:
         residuals = np.nan_to_num(np.asarray(spreads, np.float64).T / scale, nan=0.0)
     c3d["data"]["meta_points"] = {"residuals": np.where(missing, -1.0, residuals)[None]}
-    folder = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(suffix=".c3d", prefix=".skelfuse-", dir=folder)
-    os.close(handle)
-    mask = os.umask(0)
-    os.umask(mask)
-    try:
-        os.chmod(temporary, 0o666 & ~mask)  # as a file opened for writing would be
+    with atomic_path(path, suffix=".c3d") as temporary:
         c3d.write(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
 
 
 def trc_text(name: str, positions: np.ndarray, rate: float, labels: Sequence[str],

@@ -40,7 +40,7 @@ from ..model.skeletons import (
     get_skeleton,
 )
 
-__all__ = ["NEUTRAL", "RIGS", "BoneSpec", "Rig", "Twist", "rig_for"]
+__all__ = ["NEUTRAL", "RIGS", "UNITY_HIERARCHY", "BoneSpec", "Rig", "Twist", "rig_for"]
 
 #: A source counts not at all while the angle between it and the bone is under about 10°
 #: (sin 0.17), fully from about 30° (sin 0.5): a straight elbow's bend plane is noise, a
@@ -172,27 +172,32 @@ class RigSpec:
         The joint the pelvis's y points to (from the root).
     bones:
         One :class:`BoneSpec` per joint but the root.
-    unity_parents:
-        For each Unity bone, the Unity bone it hangs from (``Hips`` for the root).
     """
 
     skeleton: SkeletonDefinition
     hips: tuple[str, str]
     spine: str
     bones: tuple[BoneSpec, ...]
-    unity_parents: Mapping[str, str]
 
 
-def _unity_limbs(chest: str) -> dict[str, str]:
-    parents = {}
+def _unity_hierarchy() -> dict[str, str]:
+    """Unity's humanoid (HumanBodyBones): each body bone's parent. A bone whose parent a
+    skeleton does not drive (UpperChest, which only the Azure Kinect has) hangs from the
+    nearest ancestor it does drive."""
+    parents = {"Spine": "Hips", "Chest": "Spine", "UpperChest": "Chest",
+               "Neck": "UpperChest", "Head": "Neck"}
     for side in ("Left", "Right"):
         parents.update({
-            f"{side}Shoulder": chest, f"{side}UpperArm": f"{side}Shoulder",
+            f"{side}Shoulder": "UpperChest", f"{side}UpperArm": f"{side}Shoulder",
             f"{side}LowerArm": f"{side}UpperArm", f"{side}Hand": f"{side}LowerArm",
             f"{side}UpperLeg": "Hips", f"{side}LowerLeg": f"{side}UpperLeg",
             f"{side}Foot": f"{side}LowerLeg",
         })
     return parents
+
+
+#: Unity's humanoid hierarchy: each bone the rigs drive, and its parent.
+UNITY_HIERARCHY: Mapping[str, str] = _unity_hierarchy()
 
 
 _SHOULDERS_AND_HIPS = {
@@ -218,9 +223,7 @@ def _kinect_v2() -> RigSpec:
         BoneSpec("Head", "Head", UP, (), True),
         *_kinect_sides(v2=True),
     )
-    parents = {"Spine": "Hips", "Chest": "Spine", "Neck": "Chest", "Head": "Neck",
-               **_unity_limbs("Chest")}
-    return RigSpec(KINECT_V2, ("HipLeft", "HipRight"), "SpineMid", bones, parents)
+    return RigSpec(KINECT_V2, ("HipLeft", "HipRight"), "SpineMid", bones)
 
 
 def _kinect_v1() -> RigSpec:
@@ -231,8 +234,7 @@ def _kinect_v1() -> RigSpec:
         BoneSpec("Head", "Neck", UP, (), True),
         *_kinect_sides(v2=False),
     )
-    parents = {"Spine": "Hips", "Chest": "Spine", "Neck": "Chest", **_unity_limbs("Chest")}
-    return RigSpec(KINECT_V1, ("HipLeft", "HipRight"), "Spine", bones, parents)
+    return RigSpec(KINECT_V1, ("HipLeft", "HipRight"), "Spine", bones)
 
 
 def _azure() -> RigSpec:
@@ -246,9 +248,7 @@ def _azure() -> RigSpec:
         BoneSpec("NOSE", "Head", None, (ears,), True),
         *_azure_sides(),
     )
-    parents = {"Spine": "Hips", "Chest": "Spine", "UpperChest": "Chest",
-               "Neck": "UpperChest", "Head": "Neck", **_unity_limbs("UpperChest")}
-    return RigSpec(AZURE_KINECT, ("HIP_LEFT", "HIP_RIGHT"), "SPINE_NAVEL", bones, parents)
+    return RigSpec(AZURE_KINECT, ("HIP_LEFT", "HIP_RIGHT"), "SPINE_NAVEL", bones)
 
 
 #: Neutral rest directions (unit, rest-pose axes) of the bones with ``rest=None``, in their
@@ -390,18 +390,34 @@ class Rig:
             raise KeyError(f"no bone {name!r} (bones: {', '.join(self.names)})") from None
 
     @cached_property
+    def unity_parents(self) -> dict[str, str]:
+        """Each Unity bone it drives, and the Unity bone that one hangs from in this rig
+        (:data:`UNITY_HIERARCHY`, skipping bones it does not drive; ``Hips`` for the root)."""
+        driven = {b.name for b in self.specs if b.unity}
+        out = {}
+        for name in (b.name for b in self.specs if b.unity):
+            parent = UNITY_HIERARCHY[name]
+            while parent != "Hips" and parent not in driven:
+                parent = UNITY_HIERARCHY[parent]
+            out[name] = parent
+        return out
+
+    @cached_property
     def unity(self) -> tuple[tuple[str, int, int], ...]:
         """``(name, bone, parent_bone)`` of each Unity humanoid bone it drives, the root
         (``Hips``, bone -1) first and every parent before its children; ``parent_bone`` is
         -1 for bones hanging from the hips."""
         index = {b.name: i for i, b in enumerate(self.specs) if b.unity}
-        parents = self.spec.unity_parents
         out = [("Hips", -1, -1)]
-        for name in self.names:
-            if name in index:
-                parent = parents[name]
-                out.append((name, index[name], -1 if parent == "Hips" else index[parent]))
+        for name, parent in self.unity_parents.items():
+            out.append((name, index[name], -1 if parent == "Hips" else index[parent]))
         return tuple(out)
+
+    @cached_property
+    def unity_heads(self) -> tuple[int, ...]:
+        """The joint each Unity bone of :attr:`unity` starts at (the root for ``Hips``)."""
+        return tuple(self.skeleton.root if b < 0 else int(self.heads[b])
+                     for _, b, _ in self.unity)
 
     @cached_property
     def children(self) -> tuple[tuple[int, ...], ...]:

@@ -36,8 +36,8 @@ from .rig import TWIST_SINE_SURE, TWIST_SINE_UNSURE, Rig
 __all__ = [
     "Pose",
     "compile_kernels",
-    "fill_missing",
     "forward_kinematics",
+    "held",
     "local_rotations",
     "matrix_from_quaternion",
     "quaternion_from_matrix",
@@ -145,19 +145,19 @@ def forward_kinematics(root_position: np.ndarray, bones: np.ndarray, rig: Rig,
     return out
 
 
-def fill_missing(root: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Missing rotations (NaN) over ``(F, ...)`` frames held at the last known one, or the
-    identity before there is one: ``root`` ``(F, 3, 3)`` and ``local`` ``(F, B, 3, 3)``."""
-    root, local = root.copy(), local.copy()
-    previous_root = np.eye(3)
-    previous = np.broadcast_to(np.eye(3), local.shape[1:]).copy()
-    for f in range(root.shape[0]):
-        if not np.isfinite(root[f]).all():
-            root[f] = previous_root
-        missing = ~np.isfinite(local[f]).all(axis=(-1, -2))
-        local[f][missing] = previous[missing]
-        previous_root, previous = root[f], local[f]
-    return root, local
+def held(values: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """``values`` ``(F, *items, *tail)`` over frames with each missing entry (any NaN over
+    ``tail``, the last ``before.ndim`` axes) the last known one of its item, or ``before``
+    where there is none yet (the identity for rotations, the first known place for a
+    position)."""
+    tail = tuple(range(-before.ndim, 0)) if before.ndim else ()
+    known = np.isfinite(values).all(axis=tail) if tail else np.isfinite(values)
+    frames = np.arange(len(values)).reshape((-1,) + (1,) * (known.ndim - 1))
+    last = np.maximum.accumulate(np.where(known, frames, -1), axis=0)
+    index = np.maximum(last, 0).reshape(last.shape + (1,) * before.ndim)
+    out = np.take_along_axis(values, index, axis=0)
+    out[last < 0] = before
+    return out
 
 
 def quaternion_from_matrix(m: np.ndarray) -> np.ndarray:

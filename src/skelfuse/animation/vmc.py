@@ -49,8 +49,11 @@ class VmcEncoder:
         self.names = tuple(name for name, _, _ in unity)
         self._bone = np.array([b for _, b, _ in unity], np.intp)
         self._parent = np.array([p for _, _, p in unity], np.intp)
-        self._head = np.array([rig.skeleton.root if b < 0 else rig.heads[b]
-                               for _, b, _ in unity], np.intp)
+        self._head = np.array(rig.unity_heads, np.intp)
+        heads = dict(zip(self.names, rig.unity_heads, strict=True))
+        # where each bone's parent starts: its local position is measured from there
+        self._start = np.array([rig.skeleton.root if name == "Hips" else
+                                heads[rig.unity_parents[name]] for name in self.names], np.intp)
         bone = padded("/VMC/Ext/Bone/Pos") + padded(",sfffffff")
         self._prefixes = [bone + padded(name) for name in self.names]
         self._root = message("/VMC/Ext/Root/Pos", "root", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
@@ -69,7 +72,7 @@ class VmcEncoder:
         flat = np.ascontiguousarray(positions.reshape((-1,) + positions.shape[-2:]))
         pose = solve(flat, self.rig)
         out = unity_frames(flat, pose.root, pose.bones, self._bone, self._parent, self._head,
-                           self.rig.skeleton.root)
+                           self._start)
         return out.reshape(lead + out.shape[-2:])
 
     def encode(self, pose: np.ndarray, time: float) -> list[bytes]:

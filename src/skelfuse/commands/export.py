@@ -25,9 +25,9 @@ def _estimate(path: str) -> bool:
             header = f.readline().decode("utf-8", "replace").lower()
         return "camera" not in [c.strip() for c in header.split(",")]
     if fmt == "native":
-        from ..io import read_file
+        from ..io.native import read_manifest
 
-        return not read_file(path).cameras
+        return not read_manifest(path)["cameras"]
     return False
 
 
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from ..io.atomic import refuse_inputs
     from ..sinks.animation import ExportSink
     from .compiling import warm_animation
-    from .fuse import _is_live, fusion_config
+    from .fuse import fusion_config, is_live_recording
 
     refuse_inputs(args.output, [*args.inputs, args.calibration, args.config])
     bvh = args.output.lower().endswith(".bvh")
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         from ..evaluation.report import read_estimate
 
         sink.write_sequence(read_estimate(args.inputs[0]))
-    elif len(args.inputs) == 1 and _is_live(args.inputs[0]):
+    elif len(args.inputs) == 1 and is_live_recording(args.inputs[0]):
         from ..io.live_file import read_live
         from ..live.replay import replay_to, stored_config
 

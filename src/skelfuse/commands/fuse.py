@@ -30,7 +30,8 @@ from .common import EXIT_OK, Note, check_output, progress, read_options, report_
 if TYPE_CHECKING:
     from ..sinks import Sink
 
-__all__ = ["FuseResult", "fuse_files", "fusion_config", "resolve_calibration", "run"]
+__all__ = ["FuseResult", "fuse_files", "fusion_config", "is_live_recording",
+           "resolve_calibration", "run"]
 
 
 @dataclass
@@ -250,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
                   "fuse writes the fused-skeleton CSV")
-    if len(args.inputs) == 1 and _is_live(args.inputs[0]):
+    if len(args.inputs) == 1 and is_live_recording(args.inputs[0]):
         return _run_live(args)
     config = fusion_config(args)
     note = Note("fuse")
@@ -282,12 +283,12 @@ def run(args: argparse.Namespace) -> int:
 
 # ----- a live recording: the hub's ticks replayed ---------------------------------------
 
-def _is_live(path: str) -> bool:
+def is_live_recording(path: str) -> bool:
     """``path`` is a recording of ``skelfuse live --record`` (checked by its manifest)."""
     import os
 
     from ..io.live_file import is_live
-    from ..io.native import _manifest, _open_archive, sniff
+    from ..io.native import read_manifest, sniff
 
     if not os.path.isfile(path):
         return False
@@ -295,8 +296,7 @@ def _is_live(path: str) -> bool:
         if not sniff(f.read(256), path):
             return False
     try:
-        with _open_archive(path) as archive:
-            return is_live(_manifest(archive, path))
+        return is_live(read_manifest(path))
     except InputError:
         return False  # the ordinary path reports what is wrong
 

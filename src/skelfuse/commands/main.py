@@ -142,6 +142,15 @@ def _fusion_flags(parser: argparse.ArgumentParser) -> None:
                         help="particle filter: random seed (default 0; runs repeat exactly)")
 
 
+def _fuses_as_fuse_does(parser: argparse.ArgumentParser, run: str) -> None:
+    """The flags of a command that fuses recordings as ``fuse`` does (but for ``--smooth``,
+    which only ``fuse`` offers), and the command to run."""
+    _fusion_flags(parser)
+    _sample_flag(parser)
+    _reading(parser)
+    parser.set_defaults(run=run, smooth=False)
+
+
 def _lsl_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lsl-config", metavar="FILE", help="liblsl configuration file, or "
                         "'loopback' for the shipped one that keeps discovery on this machine "
@@ -249,10 +258,7 @@ def _animation_parsers(commands) -> None:
     export.add_argument("--units", choices=["m", "cm", "mm"],
                         help="length unit (default: m for BVH, mm for C3D and TRC)")
     export.add_argument("--calibration", metavar="CALIB.json")
-    _fusion_flags(export)
-    _sample_flag(export)
-    _reading(export)
-    export.set_defaults(run="export", smooth=False)
+    _fuses_as_fuse_does(export, "export")
 
     stream = commands.add_parser(
         "stream", help="replay fused people to avatars over VMC, at their own pace",
@@ -291,10 +297,7 @@ def _view_parser(commands) -> None:
                       help="serve on 127.0.0.1:PORT (default 0: any free port)")
     view.add_argument("--duration", type=_finite, metavar="S", help="stop after S seconds")
     _screenshot_flag(view)
-    _fusion_flags(view)
-    _sample_flag(view)
-    _reading(view)
-    view.set_defaults(run="view", smooth=False)
+    _fuses_as_fuse_does(view, "view")
 
 
 def build_parser() -> argparse.ArgumentParser:

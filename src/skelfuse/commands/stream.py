@@ -78,11 +78,11 @@ def run(args: argparse.Namespace) -> int:
     from ..sinks import open_sink
     from ..sinks.vmc import VmcSink
     from .compiling import warm_animation
-    from .fuse import _is_live
+    from .fuse import is_live_recording
 
     if not args.speed > 0:
         raise InputError(f"--speed must be positive, got {args.speed:g}")
-    live = _is_live(args.input)
+    live = is_live_recording(args.input)
     skeleton, times, frames = (_live_frames if live else _csv_frames)(args.input)
     sink = VmcSink(args.vmc, people=args.vmc_people)
     warm_animation("stream")

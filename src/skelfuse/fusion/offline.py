@@ -70,15 +70,9 @@ class PostProcess:
             return
         # tick k's estimate is the one smoothed at tick k + 1, where the slot holds the same
         # person; the last tick waits for the next chunk's first
-        positions = out.copy()
-        positions[:-1] = lagged[1:]
         same = lagged_ids[1:] == out_ids[:-1]
-        positions[:-1][~same] = out[:-1][~same]
-        spread = None
-        if spreads is not None:
-            spread = spreads.copy()
-            spread[:-1] = lagged_spreads[1:]
-            spread[:-1][~same] = spreads[:-1][~same]
+        positions = _with_lag(out, lagged, same)
+        spread = None if spreads is None else _with_lag(spreads, lagged_spreads, same)
         current = FusedChunk(times, positions, out_ids, spread)
         if self._held is not None:
             held = self._held
@@ -167,6 +161,16 @@ class PostProcess:
             tail.ids[:, slots] = ids[rest]
             self._window = [(tail, {key: value[rest] for key, value in kept.items()}, slots)]
         yield FusedChunk(times[:emit], positions, all_ids)
+
+
+def _with_lag(now: np.ndarray, lagged: np.ndarray, same: np.ndarray) -> np.ndarray:
+    """Each tick's values ``(K, S, ...)`` as the next tick smoothed them (``lagged``),
+    where that tick's slot holds the same person (``same`` ``(K - 1, S)``); the last tick's
+    as they are, until the next chunk."""
+    out = now.copy()
+    out[:-1] = lagged[1:]
+    out[:-1][~same] = now[:-1][~same]
+    return out
 
 
 def _copy(values: np.ndarray | None) -> np.ndarray | None:

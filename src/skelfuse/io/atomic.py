@@ -30,8 +30,8 @@ from typing import IO
 
 from ..errors import InputError
 
-__all__ = ["STDOUT", "atomic_open", "atomic_write_bytes", "atomic_write_text", "is_stream",
-           "output_folder", "refuse_inputs"]
+__all__ = ["STDOUT", "atomic_open", "atomic_path", "atomic_write_bytes", "atomic_write_text",
+           "is_stream", "output_folder", "refuse_inputs"]
 
 #: The output name that means standard output.
 STDOUT = "-"
@@ -109,19 +109,38 @@ def atomic_open(path: str | PathLike[str], mode: str = "w", **kwargs) -> Iterato
         with _stream(path, mode, kwargs) as f:
             yield f
         return
+    with atomic_path(path, sync=False) as tmp, open(tmp, mode, **kwargs) as f:
+        yield f
+        f.flush()
+        os.fsync(f.fileno())
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | PathLike[str], suffix: str = ".tmp", *,
+                sync: bool = True) -> Iterator[str]:
+    """A temporary file's name beside output ``path``, for a writer that takes a name
+    rather than a file (ezc3d): on a clean exit the file written there replaces ``path``
+    atomically (flushed to disk first unless ``sync`` is False), with ``path``'s
+    permissions; on any exception it is removed and an old target stays as it was. The
+    name ends in ``suffix`` (a writer may choose its format by it). ``-``, FIFOs and
+    devices cannot be replaced: an :class:`~skelfuse.errors.InputError`."""
+    path = fspath(path)
+    if is_stream(path):
+        raise InputError("cannot stream this format: give a file name", path)
     real = _writable_target(path)
     folder = os.path.dirname(real) or "."
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(real)}.", suffix=".tmp",
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(real)}.", suffix=suffix,
                                    dir=folder)
     except OSError as error:
         raise InputError(f"cannot write into its folder: {error.strerror}", path) from None
+    os.close(fd)
     try:
         _copy_permissions(real, tmp)
-        with os.fdopen(fd, mode, **kwargs) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
+        yield tmp
+        if sync:
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
         os.replace(tmp, real)
     except OSError as error:
         with contextlib.suppress(FileNotFoundError):

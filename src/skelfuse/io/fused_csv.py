@@ -11,7 +11,21 @@ import numpy as np
 from .atomic import atomic_open
 from .csv import REQUIRED
 
-__all__ = ["FusedCsvWriter", "write_fused_csv"]
+__all__ = ["POSITION_FORMAT", "TIME_FORMAT", "FusedCsvWriter", "as_written", "write_fused_csv"]
+
+#: How a time (s) and a coordinate (m) are written: to the microsecond and the micrometre.
+TIME_FORMAT = "%.6f"
+POSITION_FORMAT = "%.6f"
+_STAMP = "%d," + TIME_FORMAT + ","
+_ROW = "%s%s" + ",".join([POSITION_FORMAT] * 3) + "\n"
+
+
+def as_written(values: np.ndarray, text_format: str = POSITION_FORMAT) -> np.ndarray:
+    """``values`` as a fused CSV writes them and a reader gets them back: what another
+    output must send to be byte for byte what a replay of the CSV sends (NaN stays NaN)."""
+    flat = np.asarray(values, np.float64).ravel().tolist()
+    text = ((text_format + ",") * len(flat)) % tuple(flat)
+    return np.array(text[:-1].split(","), dtype=np.float64).reshape(np.shape(values))
 
 
 def write_fused_csv(
@@ -128,14 +142,14 @@ class FusedCsvWriter:
             slots.sort(key=lambda s: rank[int(chunk.ids[k, s])])
             frame = self.ticks + k
             # %-formatting: twice as fast as f-strings with format specs, the same digits
-            stamp = "%d,%.6f," % (frame, chunk.times[k])  # noqa: UP031
+            stamp = _STAMP % (frame, chunk.times[k])
             for s in slots:
                 person = int(chunk.ids[k, s])
                 self._written.add(person)
                 base = f"{stamp}{person},"
                 xyz = chunk.positions[k, s].tolist()
                 for j in np.flatnonzero(finite[k, s]).tolist():
-                    lines.append("%s%s%.6f,%.6f,%.6f\n" % (base, names[j], *xyz[j]))  # noqa: UP031
+                    lines.append(_ROW % (base, names[j], *xyz[j]))
             self.frames_written += 1
         self.rows += len(lines)
         self.ticks += len(chunk)

@@ -41,8 +41,8 @@ from ..model.recording import (
 )
 from .atomic import atomic_open
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "index", "read", "read_native", "sniff",
-           "write_native"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "index", "read", "read_manifest", "read_native",
+           "sniff", "write_native"]
 
 logger = logging.getLogger(__name__)
 
@@ -396,6 +396,14 @@ def _truth(archive: zipfile.ZipFile, manifest: dict[str, Any], path: str
         raise error.located(path) from None
     except (KeyError, TypeError, ValueError) as error:
         raise InputError(f"ground truth is inconsistent: {error}", path) from None
+
+
+def read_manifest(path: str | PathLike[str]) -> dict[str, Any]:
+    """A native recording's manifest alone (its cameras, metadata, whether it is a live
+    recording), checked, without reading any array."""
+    path = fspath(path)
+    with _open_archive(path) as archive:
+        return _manifest(archive, path)
 
 
 def _manifest(archive: zipfile.ZipFile, path: str) -> dict[str, Any]:

@@ -116,32 +116,29 @@ class PoseCollector:
         self.order.update(chunk.ids)
         self.chunks.append(chunk)
 
+    def _columns(self, field: str, shape: tuple[int, ...]) -> np.ndarray:
+        """The chunks' ``field`` (``(K, S, *shape)`` each), one column per person
+        ``(T, P, *shape)``, NaN where a person is absent."""
+        ranks = self.order.rank
+        out = np.full((sum(len(c) for c in self.chunks), len(ranks), *shape), np.nan)
+        start = 0
+        for chunk in self.chunks:
+            k, s = np.nonzero(chunk.ids >= 0)
+            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
+            out[start + k, columns] = getattr(chunk, field)[k, s]
+            start += len(chunk)
+        return out
+
     def spreads(self) -> np.ndarray | None:
         """``(T, P, J)`` metres, the joints' uncertainties in :meth:`sequence`'s layout
         (NaN where none), or None when a chunk carried none."""
         if not self.chunks or any(c.spreads is None for c in self.chunks):
             return None
-        ranks = self.order.rank
-        ticks = sum(len(c) for c in self.chunks)
-        out = np.full((ticks, len(ranks), self.skeleton.n_joints), np.nan)
-        start = 0
-        for chunk in self.chunks:
-            k, s = np.nonzero(chunk.ids >= 0)
-            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
-            out[start + k, columns] = chunk.spreads[k, s]
-            start += len(chunk)
-        return out
+        return self._columns("spreads", (self.skeleton.n_joints,))
 
     def sequence(self) -> PoseSequence:
-        ranks = self.order.rank
-        ticks = sum(len(c) for c in self.chunks)
-        positions = np.full((ticks, len(ranks), self.skeleton.n_joints, 3), np.nan)
-        start = 0
-        for chunk in self.chunks:
-            k, s = np.nonzero(chunk.ids >= 0)
-            columns = np.array([ranks[int(i)] for i in chunk.ids[k, s]], np.intp)
-            positions[start + k, columns] = chunk.positions[k, s]
-            start += len(chunk)
+        positions = self._columns("positions", (self.skeleton.n_joints, 3))
         times = (np.concatenate([c.times for c in self.chunks]) if self.chunks
                  else np.zeros(0))
-        return PoseSequence(times, positions, np.array(list(ranks), np.int64), self.skeleton)
+        ids = np.array(list(self.order.rank), np.int64)
+        return PoseSequence(times, positions, ids, self.skeleton)

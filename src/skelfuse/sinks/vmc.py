@@ -21,6 +21,7 @@ import socket
 import numpy as np
 
 from ..errors import InputError
+from ..io.fused_csv import TIME_FORMAT, as_written
 from ..model.frames import FusedFrame
 from ..model.skeletons import SkeletonDefinition
 from .base import BaseSink
@@ -43,13 +44,6 @@ def parse_target(target: str) -> tuple[str, int]:
         raise InputError(f"--vmc {target}: expected HOST:PORT, a port from 1 to 65535 "
                          f"(default {DEFAULT_VMC})")
     return host.strip("[]"), int(port)
-
-
-def _as_written(values: np.ndarray) -> np.ndarray:
-    """``values`` as the fused CSV writes and reads them back (``%.6f``)."""
-    flat = values.ravel().tolist()
-    text = ("%.6f," * len(flat)) % tuple(flat)
-    return np.array(text[:-1].split(","), dtype=np.float64).reshape(values.shape)
 
 
 class VmcSink(BaseSink):
@@ -122,10 +116,10 @@ class VmcSink(BaseSink):
         estimated = np.isfinite(positions).all(axis=-1).any(axis=-1)
         if not estimated.any():
             return
-        time = float("%.6f" % frame.time)  # noqa: UP031 (as the CSV has it)
+        time = float(as_written(np.array(frame.time), TIME_FORMAT))
         ids = np.asarray(frame.person_ids)[estimated].tolist()
         order = np.argsort(ids, kind="stable")
-        positions = _as_written(positions[estimated][order])
+        positions = as_written(positions[estimated][order])
         ids = [ids[i] for i in order]
         self._assign(time, ids)
         for person, joints in zip(ids, positions, strict=True):
