@@ -1,6 +1,6 @@
 """The package's layers: imports only go down (model ← io ← sync, animation ← calibrate,
-sim ← fusion ← evaluation, sinks ← live, viewer ← commands), so each stage can be read,
-tested and reused without the ones above it."""
+sim ← fusion ← evaluation, sinks ← live, viewer, pipeline ← batch ← commands), so each
+stage can be read, tested and reused without the ones above it."""
 
 from __future__ import annotations
 
@@ -30,8 +30,10 @@ LAYERS = {
     "sinks": 6,
     "live": 7,
     "viewer": 7,
-    "commands": 8,
-    "__main__": 9,  # python -m skelfuse: runs the command line
+    "pipeline": 7,
+    "batch": 8,
+    "commands": 9,
+    "__main__": 10,  # python -m skelfuse: runs the command line
 }
 ROOT_MODULES = {"errors", "__init__"}
 

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA, shared
-from skelfuse.commands.fuse import fuse_files
 from skelfuse.errors import InputError
 from skelfuse.fusion import fuser as pipeline
 from skelfuse.fusion import offline
@@ -22,6 +21,7 @@ from skelfuse.io import read_file, read_recording
 from skelfuse.io.fused_csv import write_fused_csv
 from skelfuse.io.native import write_native
 from skelfuse.io.source import open_recording
+from skelfuse.pipeline.offline import fuse_files
 from skelfuse.sim.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -22,7 +22,9 @@ from skelfuse.sinks import (
     MemorySink,
     Sink,
     SinkKind,
+    SkfSink,
     Tally,
+    TeeSink,
     chunk_of,
     frames_of,
     open_sink,
@@ -212,9 +214,9 @@ def test_targets_name_their_sink(tmp_path):
 
 @pytest.mark.parametrize(("target", "message"), [
     ("fused.txt", r"^fused\.txt: no sink writes \.txt \(expected a name ending in \.bvh, a "
-                  r"name ending in \.c3d, a name ending in \.csv, a name ending in \.trc, - "
-                  r"\(standard output\), csv:PATH, memory, bvh:PATH, c3d:PATH, trc:PATH or "
-                  r"vmc:HOST:PORT\)$"),
+                  r"name ending in \.c3d, a name ending in \.csv, a name ending in \.skf, a "
+                  r"name ending in \.trc, - \(standard output\), csv:PATH, skf:PATH, memory, "
+                  r"bvh:PATH, c3d:PATH, trc:PATH or vmc:HOST:PORT\)$"),
     ("fused", "no sink writes a name without an extension"),
     ("csv", r"^csv: the csv sink needs a PATH: write csv:PATH$"),
     ("memory:x", r"^memory:x: the memory sink takes no argument: write memory$"),
@@ -228,7 +230,7 @@ def test_a_target_no_sink_writes_says_what_a_target_may_be(tmp_path, monkeypatch
 
 
 def test_unknown_sink_names_list_the_valid_ones():
-    expected = r"^unknown sink 'lsl' \(expected csv, memory, bvh, c3d, trc or vmc\)$"
+    expected = r"^unknown sink 'lsl' \(expected csv, skf, memory, bvh, c3d, trc or vmc\)$"
     with pytest.raises(InputError, match=expected):
         SINKS.lookup("lsl")
 
@@ -290,3 +292,34 @@ def test_a_sink_must_write_something():
         type("Nothing", (BaseSink,), {})
     with pytest.raises(ValueError, match=r"\.csv already goes to 'csv'"):
         register_sink(SinkKind("csv2", "another CSV", (".csv",), CsvSink, argument="PATH"))
+
+
+def test_the_skf_sink_keeps_the_fused_people_and_their_calibration(tmp_path):
+    from skelfuse.evaluation.report import read_estimate
+    from skelfuse.io.native import read_manifest
+    from skelfuse.model.calibration import Calibration, CameraCalibration
+
+    calibration = Calibration({"cam": CameraCalibration(np.eye(4), 0.25)})
+    memory, path = MemorySink(), tmp_path / "fused.skf"
+    with TeeSink(SkfSink(path, calibration, {"take": "S001/x"}), memory) as sink:
+        sink.open(SKELETON, rate=30.0)
+        for chunk in fused_chunks():
+            sink.write_chunk(chunk)
+    back, kept = read_estimate(path), memory.sequence()
+    np.testing.assert_array_equal(back.positions, kept.positions)  # full precision
+    np.testing.assert_array_equal(back.timestamps, kept.timestamps)
+    np.testing.assert_array_equal(back.person_ids, kept.person_ids)
+    manifest = read_manifest(path)
+    assert manifest["cameras"] == [] and manifest["metadata"] == {"take": "S001/x",
+                                                                  "poses": "fused"}
+    assert read_file(path).calibration.cameras["cam"].time_offset == 0.25
+    assert open_sink(tmp_path / "other.skf", SKELETON).__class__ is SkfSink
+
+
+def test_a_tee_that_fails_leaves_no_file_in_any_of_its_sinks(tmp_path):
+    csv, skf = CsvSink(tmp_path / "a.csv"), SkfSink(tmp_path / "b.skf")
+    with pytest.raises(ValueError, match="stop"), TeeSink(csv, skf) as sink:
+        sink.open(SKELETON)
+        sink.write_chunk(fused_chunks()[0])
+        raise ValueError("stop")
+    assert os.listdir(tmp_path) == []

@@ -205,8 +205,8 @@ def test_the_real_azure_pair_is_shown_with_both_cameras_on_the_fused_person():
     a frame mid-walk holds both cameras' skeletons, placed in the world by the
     calibration, and one fused person among them."""
     from conftest import shared
-    from skelfuse.commands.fuse import resolve_calibration
     from skelfuse.io.source import open_recording
+    from skelfuse.pipeline.offline import resolve_calibration
     from skelfuse.viewer.playback import Player
 
     master = shared("azure_kinect_dual", "01_master", "positions_3d.csv")

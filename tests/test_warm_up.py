@@ -14,11 +14,11 @@ import pytest
 
 from conftest import simulate_folder
 from skelfuse.commands.compiling import COMPILING, CompileNote
-from skelfuse.commands.fuse import FuseResult
 from skelfuse.commands.main import main
 from skelfuse.fusion import warmup
 from skelfuse.fusion.config import FusionConfig
 from skelfuse.model.calibration import Calibration
+from skelfuse.pipeline.offline import FuseResult
 
 PARTICLE = FusionConfig().with_changes(filter={"kind": "particle"})
 

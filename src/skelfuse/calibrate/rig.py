@@ -34,7 +34,7 @@ from .refine import refine_rig
 from .timing import candidate_offsets, consistent_offsets
 from .tracks import Track, main_track, on_grid, sample
 
-__all__ = ["calibrate"]
+__all__ = ["calibrate", "retime"]
 
 #: Sub-frame steps tried around a clock offset (in frame periods).
 FINE_STEPS = np.array([-1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0])
@@ -154,29 +154,57 @@ def _pooled_fits(states: list[_Take], mirror: np.ndarray, rng) -> dict[tuple[int
     return fits
 
 
+def _shift_fit(base: Track, track: Track, offset_base: float, offset: float,
+               pose: np.ndarray, mirror: np.ndarray) -> tuple[float, float]:
+    """``(score, median residual m)`` of camera ``track`` at clock ``offset`` against
+    ``base``, its pose known: the frames it explains (residual under
+    :data:`FRAME_THRESHOLD`) over how well; ``(0, inf)`` with fewer than 5 such frames."""
+    pa, pb = _pair_points(base, track, offset_base, offset)
+    straight, crossed = frame_residuals(pose, pa, pb, mirror)
+    residual = np.minimum(straight, crossed)
+    good = residual[residual < FRAME_THRESHOLD]
+    if good.size < 5:
+        return 0.0, float("inf")
+    median = float(np.median(good))
+    return good.size / max(median, 1e-3), median
+
+
 def _retime(take: _Take, poses: np.ndarray, ref: int, mirror: np.ndarray,
-            reach: float = 2.0) -> None:
+            reach: float = 2.0, stride: int = 1, subframe: bool = False) -> None:
     """Re-estimate a take's clock offsets against the reference camera, the rig's poses
     known: whole-frame shifts within ``reach`` s, scored by how many frames the pose
-    explains and how well (short takes correlate too weakly to trust alone)."""
+    explains and how well (short takes correlate too weakly to trust alone). ``stride``
+    tries every so many frames first, then the frames around the best; ``subframe`` then
+    places a timestamped camera's clock between frames (the vertex of a parabola through
+    the median residuals at the best shift and its neighbours)."""
     base = take.tracks[ref]
     for c, track in enumerate(take.tracks):
         if c == ref or not _has_data(track):
             continue
-        steps = np.arange(-round(reach / track.period), round(reach / track.period) + 1)
-        best, best_shift = 0.0, 0.0
-        for step in steps:
-            shift = step * track.period
-            pa, pb = _pair_points(base, track, take.offsets[ref], take.offsets[c] + shift)
-            straight, crossed = frame_residuals(poses[c], pa, pb, mirror)
-            residual = np.minimum(straight, crossed)
-            good = residual[residual < FRAME_THRESHOLD]
-            if good.size < 5:
-                continue
-            score = good.size / max(float(np.median(good)), 1e-3)
-            if score > best:
-                best, best_shift = score, shift
-        take.offsets[c] += best_shift
+        frames = round(reach / track.period)
+
+        def fit(step, c=c, track=track):
+            return _shift_fit(base, track, take.offsets[ref],
+                              take.offsets[c] + step * track.period, poses[c], mirror)
+
+        scores = {int(step): fit(step) for step in range(-frames, frames + 1, stride)}
+        if stride > 1:
+            top = max(scores, key=lambda step: scores[step][0])
+            for step in range(top - stride + 1, top + stride):
+                if -frames <= step <= frames and step not in scores:
+                    scores[step] = fit(step)
+        best = max(scores, key=lambda step: scores[step][0])
+        if scores[best][0] <= 0:
+            continue
+        shift = best * track.period
+        if subframe and not track.nominal:
+            near = [scores.get(step) or fit(step) for step in (best - 1, best, best + 1)]
+            medians = np.array([m for _, m in near])
+            if np.isfinite(medians).all():
+                curve = np.polyfit([-1.0, 0.0, 1.0], medians, 2)
+                if curve[0] > 0:
+                    shift += float(np.clip(-curve[1] / (2 * curve[0]), -1, 1)) * track.period
+        take.offsets[c] += shift
 
 
 def _tree(n: int, reference: int, fits: dict[tuple[int, int], PairFit], names: list[str]
@@ -348,6 +376,34 @@ def calibrate(
             for recording, t in zip(recordings, states, strict=True)]
     return Calibration(cameras, floor_normal=np.array([0.0, 1.0, 0.0]), floor_d=0.0,
                        extra=extra)
+
+
+def retime(recording: Recording, calibration: Calibration, *, reach: float = 2.0
+           ) -> dict[str, float]:
+    """Each camera's clock offset (s) in ``recording``, a take of a rig ``calibration``
+    already knows: the cameras' poses are fixed, so only their clocks are found, as
+    :func:`calibrate` re-times its takes (whole frames within ``reach`` s of the timestamps,
+    scored by how many frames the poses explain, every third frame first, then around the
+    best; between frames for timestamped cameras). Against the calibration's reference
+    camera when the take has it, else its first camera with data; a camera the calibration
+    lacks is an :class:`InputError`."""
+    names = recording.camera_names
+    for name in names:
+        calibration.camera(name)
+    tracks = [main_track(recording.cameras[name]) for name in names]
+    with_data = [c for c, track in enumerate(tracks) if _has_data(track)]
+    if len(with_data) < 2:
+        return {name: 0.0 for name in names}
+    reference = calibration.extra.get("reference")
+    ref = names.index(reference) if reference in names and names.index(reference) in with_data \
+        else with_data[0]
+    world_from_ref = calibration.cameras[names[ref]].world_from_camera
+    poses = np.stack([compose(invert(world_from_ref), calibration.cameras[n].world_from_camera)
+                      for n in names])
+    take = _Take(tracks, np.zeros(len(names)))
+    _retime(take, poses, ref, tracks[0].skeleton.mirror.astype(np.intp), reach, stride=3,
+            subframe=True)
+    return {name: float(take.offsets[c]) for c, name in enumerate(names)}
 
 
 def _spans(used: list[_Take], grids: list) -> list:

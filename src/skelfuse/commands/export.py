@@ -55,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
         # the recorded retunes hold for the stored configuration, not for one given here
         replay_to(data, sink, config, retuned=stored is not None and config == stored)
     else:
+        from ..pipeline.offline import fuse_files
         from .compiling import CompileNote
-        from .fuse import fuse_files
 
         if any(_estimate(path) for path in args.inputs):
             raise InputError("export takes one fused CSV, or camera recordings to fuse: "

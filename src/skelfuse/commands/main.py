@@ -274,6 +274,56 @@ def _animation_parsers(commands) -> None:
     stream.set_defaults(run="stream")
 
 
+def _batch_parser(commands) -> None:
+    """``skelfuse batch`` (INTERFACES.md, "Commands")."""
+    batch = commands.add_parser(
+        "batch", help="calibrate and fuse every take of a dataset folder, on Dask",
+        description="Group the files of INPUT_DIR into takes and rigs by their names, "
+        "calibrate each rig once from its takes, fuse every take, and write OUT_DIR/RIG/"
+        "TAKE.csv, its calibration and a line of OUT_DIR/summary.csv. Takes already done are "
+        "skipped, so an interrupted batch resumes; a bad take is listed as failed and the "
+        "batch goes on. Exit status 0 when every take fused, 2 when some failed.")
+    batch.add_argument("input", metavar="INPUT_DIR", help="the dataset folder (searched "
+                       "through its sub-folders)")
+    batch.add_argument("-o", "--output", required=True, metavar="OUT_DIR",
+                       help="the output folder (made if missing)")
+    naming = batch.add_mutually_exclusive_group()
+    naming.add_argument("--scheme", choices=["ntu", "nwucla"],
+                        help="the dataset's naming (default: whichever names more files)")
+    naming.add_argument("--pattern", metavar="P", help="a naming of your own, such as "
+                        "'{rig}/{take}_{camera}.csv' (fields {rig}, {take}, {camera}; * any "
+                        "text within a folder or file name)")
+    batch.add_argument("--engine", choices=["dask", "serial"], default="dask",
+                       help="dask (default: a local cluster, or --scheduler's) or serial "
+                       "(this process, no Dask)")
+    batch.add_argument("--workers", type=_whole(1, 4096), metavar="N",
+                       help="local cluster: worker processes, one take each at a time "
+                       "(default: one per core)")
+    batch.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="use a running Dask cluster (see docs/batch.md)")
+    batch.add_argument("--dashboard", default="127.0.0.1:8787", metavar="HOST:PORT",
+                       help="local cluster: where Dask's dashboard listens (default "
+                       "127.0.0.1:8787, another port if taken)")
+    batch.add_argument("--no-dashboard", action="store_true", help="no dashboard")
+    batch.add_argument("--dry-run", action="store_true",
+                       help="list the rigs and takes found, and what is left to do; fuse nothing")
+    batch.add_argument("--format", choices=["csv", "skf"], default="csv",
+                       help="each take's fused people: the fused CSV (default) or a .skf")
+    batch.add_argument("--calibration", metavar="CALIB.json",
+                       help="fuse every take with this calibration instead of calibrating "
+                       "each rig")
+    batch.add_argument("--sample", type=_finite, default=120.0, metavar="SECONDS",
+                       help="calibrate a rig from its takes spread over it, as many as make "
+                       "this many seconds (default 120; 0: all of them)")
+    batch.add_argument("--redo", action="store_true", help="fuse every take again, even "
+                       "those done before")
+    _fusion_flags(batch)
+    batch.add_argument("--smooth", action="store_true",
+                       help="offline Rauch-Tung-Striebel smoothing (best accuracy)")
+    _reading(batch)
+    batch.set_defaults(run="batch")
+
+
 def _screenshot_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--screenshots", default=".", metavar="DIR",
                         help="the viewer's screenshot button writes PNGs here (default: the "
@@ -418,6 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     _live_parsers(commands)
     _view_parser(commands)
     _animation_parsers(commands)
+    _batch_parser(commands)
 
     demo = commands.add_parser("demo", help="run the pipeline on built-in data, no files needed")
     demo.add_argument("-o", "--output", default="skelfuse-demo", metavar="DIR",

@@ -45,10 +45,11 @@ def run(args: argparse.Namespace) -> int:
     from ..evaluation.report import read_estimate
     from ..fusion.warmup import warm_up
     from ..io.source import open_recording
+    from ..pipeline.offline import resolve_calibration
     from ..viewer.app import PlaybackViewer
     from ..viewer.playback import Player
     from .compiling import CompileNote
-    from .fuse import fusion_config, resolve_calibration
+    from .fuse import fusion_config
 
     check_screenshots(args.screenshots)
     config = fusion_config(args)

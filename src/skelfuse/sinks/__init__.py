@@ -21,7 +21,9 @@ from .registry import (
     resolve_sink,
     unregister_sink,
 )
+from .skf import SkfSink
+from .tee import TeeSink
 
 __all__ = ["SINKS", "STREAM_SINK", "BaseSink", "CsvSink", "MailboxSink", "MemorySink", "Sink",
-           "SinkKind", "Tally", "chunk_of", "frames_of", "open_sink", "register_sink",
-           "resolve_sink", "unregister_sink"]
+           "SinkKind", "SkfSink", "Tally", "TeeSink", "chunk_of", "frames_of", "open_sink",
+           "register_sink", "resolve_sink", "unregister_sink"]

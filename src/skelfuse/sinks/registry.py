@@ -31,6 +31,7 @@ from .animation import ExportSink
 from .base import Sink
 from .csv import CsvSink
 from .memory import MemorySink
+from .skf import SkfSink
 from .vmc import VmcSink
 
 __all__ = ["SINKS", "STREAM_SINK", "SinkKind", "open_sink", "register_sink", "resolve_sink",
@@ -136,6 +137,8 @@ def open_sink(target: str | PathLike[str] | Sink, skeleton: SkeletonDefinition, 
 
 register_sink(SinkKind("csv", "fused-skeleton CSV (frame,time,body,joint,x,y,z)", (".csv",),
                        CsvSink, argument="PATH"))
+register_sink(SinkKind("skf", "skelfuse recording of the fused people (no cameras)", (".skf",),
+                       SkfSink, argument="PATH"))
 register_sink(SinkKind("memory", "in memory, as one PoseSequence", (), MemorySink))
 register_sink(SinkKind("bvh", "BVH animation, one file per person", (".bvh",), ExportSink,
                        argument="PATH"))
