@@ -16,12 +16,21 @@
    assuming each worker has a core of this machine's speed and the efficiency measured at
    2 workers holds. The takes here are 5 s; NTU's are mostly shorter (the seven shared
    ones: 54 to 158 frames, 1.8 to 5.3 s), so this errs long.
+4. **Accuracy** against the truth: ``skelfuse simulate --dataset`` folders in both namings
+   (2 rigs × 10 takes of 6 s, with their truth), fused by the batch (serially, each rig
+   calibrated from 30 s of its takes, so half the takes are re-timed): MPJPE
+   after one rigid alignment per take, and the error of each take's clock offsets, for the
+   takes the rig calibrated from and for those re-timed against its poses. Then the shared
+   Northwestern-UCLA triplets (51 real takes of one rig), when present: each camera's
+   residual against the fused people, and the verdicts.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import io
 import os
 import shutil
 import statistics
@@ -96,12 +105,81 @@ def project(one: dict, two: dict) -> None:
         print(f"   {workers:3d} worker{'s' * (workers > 1)}: {seconds / 3600:6.2f} h")
 
 
+def accuracy() -> None:
+    from skelfuse.commands.main import main as cli
+    from skelfuse.evaluation.metrics import rigid_mpjpe_mm
+    from skelfuse.evaluation.report import read_estimate
+    from skelfuse.io.calibration import read_calibration
+
+    print("4. accuracy against the truth (2 rigs x 10 takes of 6 s each, fused serially, "
+          "each rig calibrated from 30 s of its takes: 6 of them)")
+    for scheme in ("ntu", "nwucla"):
+        root = Path(tempfile.mkdtemp(prefix="skelfuse-bench-accuracy-"))
+        try:
+            with contextlib.redirect_stdout(io.StringIO()), \
+                    contextlib.redirect_stderr(io.StringIO()):
+                cli(["simulate", "--dataset", scheme, "--motion", "cmu_131_01", "--rigs", "2",
+                     "--takes", "10", "-o", str(root / "sim")])
+                # a rig calibrated from 30 s (6 takes): the other 4 are re-timed
+                cli(["batch", str(root / "sim" / "takes"), "-o", str(root / "out"),
+                     "--engine", "serial", "--sample", "30"])
+            with open(root / "out" / "summary.csv", newline="") as f:
+                rows = list(csv.DictReader(f))
+            errors, clocks = [], {"rig": [], "rig, re-timed": []}
+            for row in rows:
+                truth = root / "sim" / "truth"
+                fused = read_estimate(root / "out" / row["output"])
+                found = read_calibration(root / "out" / row["rig"] /
+                                         f"{row['take']}.calibration.json").cameras
+                true = read_calibration(truth / f"{row['take']}.calibration.json").cameras
+                ref = next(iter(true))
+                fused.timestamps += true[ref].time_offset  # the fused clock is ref's
+                errors.append(rigid_mpjpe_mm(fused, read_estimate(truth / f"{row['take']}.csv")))
+                clocks[row["calibration"]] += [
+                    1000 * abs(found[c].time_offset - true[c].time_offset
+                               + true[ref].time_offset) for c in found if c != ref]
+            clock = "; ".join(f"{where} {len(v) // 2} takes, max {max(v):.1f} ms"
+                              for where, v in clocks.items() if v)
+            print(f"   {scheme:7s} MPJPE median {statistics.median(errors):5.1f} mm, max "
+                  f"{max(errors):5.1f} mm over {len(rows)} takes; clock offsets: {clock}")
+        finally:
+            shutil.rmtree(root, ignore_errors=True)
+    real = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "nw_ucla"
+    if not real.exists():
+        print(f"   (no shared Northwestern-UCLA files at {real})")
+        return
+    out = Path(tempfile.mkdtemp(prefix="skelfuse-bench-nwucla-"))
+    try:
+        started = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()), \
+                contextlib.redirect_stderr(io.StringIO()):
+            cli(["batch", str(real), "-o", str(out), "--engine", "serial"])
+        seconds = time.perf_counter() - started
+        with open(out / "summary.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        cal = read_calibration(out / "s01" / "calibration.json")
+        residuals = [float(v.split("=")[1]) for r in rows for v in r["residual_mm"].split()
+                     if not v.endswith("=-")]
+        verdicts = {v: sum(r["verdict"] == v for r in rows) for v in ("good", "fair", "poor")}
+        print(f"   real N-UCLA: {len(rows)} takes in {seconds:.0f} s, all "
+              f"{'ok' if all(r['status'] == 'ok' for r in rows) else 'NOT ok'}; rig "
+              f"calibrated from {len(cal.extra['batch']['takes'])} takes, verdict "
+              f"{cal.extra['quality']['verdict']}; camera residuals median "
+              f"{statistics.median(residuals):.0f} mm; take verdicts {verdicts}")
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rigs", type=int, default=4)
     parser.add_argument("--takes", type=int, default=50)
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--accuracy", action="store_true", help="part 4 alone")
     args = parser.parse_args()
+    if args.accuracy:
+        accuracy()
+        return
     print(f"skelfuse batch benchmark, {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores")
     folder = make_data(args.rigs, args.takes, args.seconds)
     warm_up(FusionConfig())
@@ -110,6 +188,7 @@ def main() -> None:
     one = run(folder, "dask", 1)
     two = run(folder, "dask", 2)
     project(one, two)
+    accuracy()
 
 
 if __name__ == "__main__":

@@ -393,10 +393,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     simulate.add_argument("--motion", required=True, metavar="CLIP",
                           help="a BVH file or a shipped clip name (cmu_131_01)")
-    simulate.add_argument("--rig", required=True, metavar="RIG",
+    simulate.add_argument("--rig", metavar="RIG",
                           help="front-1, thesis-90, thesis-facing, front-3, around-4, "
                           "azure-pair, random:SEED or ring:N (1 to 16)")
-    simulate.add_argument("--sensor", default="kinect2", choices=["kinect1", "kinect2", "azure"])
+    simulate.add_argument("--sensor", choices=["kinect1", "kinect2", "azure"],
+                          help="the cameras (default kinect2)")
     simulate.add_argument("--seed", type=_SEED, default=0, help="random seed (default 0)")
     simulate.add_argument("--people", type=_whole(1, MAX_SIMULATED_PEOPLE), default=1,
                           help=f"people in the scene, 1 to {MAX_SIMULATED_PEOPLE} (default 1)")
@@ -405,6 +406,16 @@ def build_parser() -> argparse.ArgumentParser:
                           help="also write one .skeleton (Kinect v2) or .csv file per camera")
     simulate.add_argument("--overwrite", action="store_true",
                           help="replace DIR and everything in it")
+    simulate.add_argument("--dataset", choices=["ntu", "nwucla"],
+                          help="instead: a folder of takes for skelfuse batch, named as NTU "
+                          "RGB+D (Kinect v2 .skeleton) or Northwestern-UCLA (Kinect v1 CSV) "
+                          "name theirs, in DIR/takes, their truth in DIR/truth")
+    simulate.add_argument("--rigs", type=_whole(1, 4), metavar="N",
+                          help="--dataset: rigs of three cameras (1 to 4, default 2)")
+    simulate.add_argument("--takes", type=_whole(1, 10_000), metavar="N",
+                          help="--dataset: takes per rig (default 10)")
+    simulate.add_argument("--seconds", type=_finite, metavar="S",
+                          help="--dataset: seconds per take (default 6)")
     simulate.set_defaults(run="simulate")
 
     evaluate = commands.add_parser(

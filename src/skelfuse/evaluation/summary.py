@@ -124,6 +124,8 @@ def describe_recording(recording: Recording) -> dict[str, Any]:
             "frames": int(recording.truth.timestamps.shape[0]),
             "persons": int(recording.truth.person_ids.shape[0]),
             "skeleton": recording.truth.skeleton.name,
+            # a recording of fused people (skelfuse batch --format skf) holds them as poses
+            "fused": recording.metadata.get("poses") == "fused",
         },
     }
 
@@ -165,6 +167,7 @@ def format_report(report: dict[str, Any]) -> str:
         out.append(f"calibration for {', '.join(report['calibration'])}")
     if report["truth"]:
         t = report["truth"]
-        out.append(f"ground truth: {t['frames']} frames, {t['persons']} person(s), "
+        what = "fused people" if t.get("fused") else "ground truth"
+        out.append(f"{what}: {t['frames']} frames, {t['persons']} person(s), "
                    f"{t['skeleton']}")
     return "\n".join(out)

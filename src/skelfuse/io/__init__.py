@@ -161,6 +161,8 @@ def read_recording(inputs: Sequence[str | PathLike[str]], *, max_range: float = 
                 calibration = value
             else:
                 truth = value
+                if part.metadata.get("poses"):  # what the poses are: a truth, or fused
+                    metadata["poses"] = part.metadata["poses"]
     return Recording.from_streams(streams, calibration=calibration, truth=truth, metadata=metadata)
 
 

@@ -25,7 +25,8 @@ from .camera import simulate_camera
 from .rigs import make_rig
 from .sensors import ErrorModel, get_sensor
 
-__all__ = ["MAX_PEOPLE", "SimulationResult", "place_motion", "simulate", "simulate_to_folder"]
+__all__ = ["MAX_PEOPLE", "SimulationResult", "build_folder", "check_folder", "place_motion",
+           "simulate", "simulate_to_folder"]
 
 #: Second and later people stand this far to the first one's side (metres, world x) ...
 PERSON_SPACING = 1.3
@@ -219,15 +220,23 @@ def simulate_to_folder(
     if export == "skeleton" and get_sensor(sensor).skeleton.name != "kinect_v2":
         raise InputError(f"--export skeleton writes NTU RGB+D files, which hold Kinect v2 "
                          f"joints; sensor {sensor!r} is not a Kinect v2")
-    parent = _check_folder(output, motion, overwrite)
+    parent = check_folder(output, motion, overwrite)
     result = simulate(motion, rig, sensor, seed, people=people)
+    return build_folder(output, parent, overwrite,
+                        lambda folder: _write_simulation(result, folder, export))
+
+
+def build_folder(output: str, parent: str, overwrite: bool, build) -> list[str]:
+    """Run ``build(folder) -> names`` on a new folder beside ``output`` (in ``parent``),
+    then move it into place (replacing ``output`` with ``overwrite``), so ``output`` never
+    holds a mix of two runs, nor half of one after Ctrl-C; returns the paths written."""
     building = tempfile.mkdtemp(prefix=f".{os.path.basename(os.path.abspath(output))}.",
                                 suffix=".tmp", dir=parent)
     try:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(building, 0o777 & ~umask)
-        names = _write_simulation(result, building, export)
+        names = build(building)
         if os.path.isdir(output):
             if overwrite:
                 old = tempfile.mkdtemp(prefix=f".{os.path.basename(output)}.", suffix=".old",
@@ -246,7 +255,7 @@ def simulate_to_folder(
     return [os.path.join(output, name) for name in names]
 
 
-def _check_folder(output: str, motion, overwrite: bool) -> str:
+def check_folder(output: str, motion, overwrite: bool) -> str:
     """The parent folder of ``output``, once ``output`` may be written (see
     :func:`simulate_to_folder`)."""
     from ..io.atomic import output_folder

@@ -14,7 +14,7 @@ import os
 
 from ..errors import InputError
 
-__all__ = ["RIGS", "simulate_takes", "take_names"]
+__all__ = ["RIGS", "simulate_dataset", "simulate_takes", "take_names"]
 
 #: The rig of each setup, in turn: three cameras each (as NTU RGB+D and Northwestern-UCLA).
 RIGS = ("front-3", "ring:3", "random:1", "random:6")
@@ -91,6 +91,29 @@ def simulate_takes(folder: str | os.PathLike[str], scheme: str = "ntu", rigs: in
                 writer.write(Recording.from_streams([chosen]), path)
                 written.append(path)
     return written
+
+
+def simulate_dataset(output: str | os.PathLike[str], scheme: str = "ntu", rigs: int = 2,
+                     takes: int = 3, *, seconds: float = 6.0, seed: int = 0,
+                     clip: str = "cmu_131_01", overwrite: bool = False) -> list[str]:
+    """``skelfuse simulate --dataset``: :func:`simulate_takes` into ``OUTPUT/takes`` and
+    their truth into ``OUTPUT/truth``, the folder built beside ``output`` and moved into
+    place (new or empty, or ``overwrite``), as ``skelfuse simulate`` writes. Returns the
+    camera files written."""
+    from .simulate import build_folder, check_folder
+
+    output = os.fspath(output)
+    if not seconds > 0:
+        raise InputError(f"--seconds must be positive, got {seconds:g}")
+    parent = check_folder(output, clip, overwrite)
+
+    def build(folder: str) -> list[str]:
+        files = simulate_takes(os.path.join(folder, "takes"), scheme, rigs, takes,
+                               seconds=seconds, seed=seed, clip=clip,
+                               truth=os.path.join(folder, "truth"))
+        return [os.path.relpath(path, folder) for path in files]
+
+    return build_folder(output, parent, overwrite, build)
 
 
 def _camera(scheme: str, stem: str) -> str:
