@@ -312,3 +312,37 @@ def test_simulate_makes_a_dataset_of_takes(tmp_path, capsys):
     assert main(["simulate", "--motion", "cmu_131_01", "--rig", "front-1", "--takes", "3",
                  "-o", str(tmp_path / "y")]) == 2
     assert "go with --dataset" in capsys.readouterr().err
+
+
+def test_ctrl_c_keeps_what_is_done_and_the_next_run_goes_on(ntu, serial_run, tmp_path):
+    """SIGINT while takes are being fused: the batch stops with status 130, summary.csv
+    lists the takes done so far, no partial file is left, and the same command again
+    fuses only the rest, to the serial run's bytes."""
+    import subprocess
+    import sys
+
+    takes, _ = ntu
+    out = tmp_path / "out"
+    for rig in ("S001", "S002"):  # calibrated before, so that takes start at once
+        (out / rig).mkdir(parents=True)
+        shutil.copy(serial_run / rig / "calibration.json", out / rig)
+    command = [sys.executable, "-m", "skelfuse", "batch", str(takes), "-o", str(out),
+               "--engine", "serial"]
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    deadline = time.monotonic() + 120
+    while len(list(out.glob("*/*.result.json"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130, err
+    assert "run the same command again" in err
+    done = [r for r in _summary(out) if r["status"] == "ok"]
+    assert 2 <= len(done) < 8
+    assert _hidden(out) == []
+    finished = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert finished.returncode == 0, finished.stderr
+    # (a take whose result file was written as the signal came counts as done, too)
+    before = int(re.search(r"8 of 8 takes fused \((\d) done before\)", finished.stdout)[1])
+    assert len(done) <= before < 8
+    assert _fused_files(out) == _fused_files(serial_run)

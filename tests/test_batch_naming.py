@@ -241,3 +241,15 @@ def test_a_cameras_residual_is_its_distance_from_the_fused_people():
     assert verdict({"a": 20.0, "b": 95.0}) == "poor"
     assert verdict({"a": 5.0}) == "single camera"
     assert verdict({"a": None, "b": None}) == "no overlap"
+
+
+def test_without_dask_the_batch_says_how_to_get_it(monkeypatch):
+    import sys
+
+    from skelfuse.batch.engine import _client
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # as if not installed
+
+    with pytest.raises(InputError, match=r"pip install 'skelfuse\[batch\]' \(or use --engine "
+                       r"serial\)"):
+        _client(1, None, None)
