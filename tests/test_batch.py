@@ -173,14 +173,13 @@ def test_a_bad_take_is_listed_and_the_batch_goes_on(ntu, serial_run, tmp_path, c
     assert _summary(out)[1]["status"] == "ok"
 
 
-def test_a_worker_killed_mid_batch_leaves_every_take_done_once(ntu, serial_run, tmp_path):
-    """The fault test: a worker process is killed (SIGKILL) while the batch runs. Dask runs
-    its task again on a worker it starts in its place; every take ends up done, exactly
-    once, with the serial run's bytes, and no partial file is left."""
+def test_a_worker_killed_mid_batch_leaves_every_take_done_once(ntu, serial_run, tmp_path,
+                                                              capsys):
+    """The fault test: a worker process of a running cluster (--scheduler) is killed
+    (SIGKILL) while the batch runs. Dask runs its task again on a worker it starts in its
+    place; every take ends up done, exactly once, with the serial run's bytes, and no
+    partial file is left."""
     from dask.distributed import Client, LocalCluster
-
-    from skelfuse.batch import batch_settings, discover, run_batch
-    from skelfuse.fusion.config import FusionConfig
 
     takes, _ = ntu
     out = tmp_path / "out"
@@ -202,9 +201,8 @@ def test_a_worker_killed_mid_batch_leaves_every_take_done_once(ntu, serial_run, 
 
         watcher = threading.Thread(target=kill_when_started, daemon=True)
         watcher.start()
-        plan = discover(takes)
-        result = run_batch(plan, str(out), batch_settings(FusionConfig()),
-                           scheduler=cluster.scheduler_address)
+        assert main(["batch", str(takes), "-o", str(out), "--scheduler",
+                     cluster.scheduler_address]) == 0
         watcher.join(5)
         alive = sorted(client.run(os.getpid).values())
     finally:
@@ -215,7 +213,7 @@ def test_a_worker_killed_mid_batch_leaves_every_take_done_once(ntu, serial_run, 
     rows = _summary(out)
     assert [r["take"] for r in rows] == [r["take"] for r in _summary(serial_run)]
     assert all(r["status"] == "ok" for r in rows), rows
-    assert result.fused == 8 and result.failed == 0
+    assert "8 of 8 takes fused, 0 failed" in capsys.readouterr().out
     assert _fused_files(out) == _fused_files(serial_run)
     assert len(list(out.glob("*/*.result.json"))) == 8
     assert _hidden(out) == []
