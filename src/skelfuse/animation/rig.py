@@ -207,15 +207,16 @@ _SHOULDERS_AND_HIPS = {
 }
 
 
-def _torso(skeleton: str) -> tuple[Twist, Twist]:
+def _torso(skeleton: str) -> tuple[Twist, Twist, tuple[str, str]]:
     """The spine's twist (the mean of the hips' and shoulders' axes: the pelvis-to-chest
-    turn shared between the spine's two bones) and the chest's (the shoulders)."""
+    turn shared between the spine's two bones), the chest's (the shoulders), and the hips
+    that frame the pelvis."""
     shoulders, hips = _SHOULDERS_AND_HIPS[skeleton]
-    return Twist((shoulders, hips), RIGHT), Twist((shoulders,), RIGHT)
+    return Twist((shoulders, hips), RIGHT), Twist((shoulders,), RIGHT), hips
 
 
 def _kinect_v2() -> RigSpec:
-    spine, chest = _torso("kinect_v2")
+    spine, chest, hips = _torso("kinect_v2")
     bones = (
         BoneSpec("SpineMid", "Spine", UP, (spine,), True),
         BoneSpec("SpineShoulder", "Chest", UP, (chest,), True),
@@ -223,22 +224,22 @@ def _kinect_v2() -> RigSpec:
         BoneSpec("Head", "Head", UP, (), True),
         *_kinect_sides(v2=True),
     )
-    return RigSpec(KINECT_V2, ("HipLeft", "HipRight"), "SpineMid", bones)
+    return RigSpec(KINECT_V2, hips, "SpineMid", bones)
 
 
 def _kinect_v1() -> RigSpec:
-    spine, chest = _torso("kinect_v1")
+    spine, chest, hips = _torso("kinect_v1")
     bones = (
         BoneSpec("Spine", "Spine", UP, (spine,), True),
         BoneSpec("ShoulderCenter", "Chest", UP, (chest,), True),
         BoneSpec("Head", "Neck", UP, (), True),
         *_kinect_sides(v2=False),
     )
-    return RigSpec(KINECT_V1, ("HipLeft", "HipRight"), "Spine", bones)
+    return RigSpec(KINECT_V1, hips, "Spine", bones)
 
 
 def _azure() -> RigSpec:
-    spine, chest = _torso("azure_kinect")
+    spine, chest, hips = _torso("azure_kinect")
     ears = Twist((("EAR_LEFT", "EAR_RIGHT"),), RIGHT)
     bones = (
         BoneSpec("SPINE_NAVEL", "Spine", UP, (spine,), True),
@@ -248,7 +249,7 @@ def _azure() -> RigSpec:
         BoneSpec("NOSE", "Head", None, (ears,), True),
         *_azure_sides(),
     )
-    return RigSpec(AZURE_KINECT, ("HIP_LEFT", "HIP_RIGHT"), "SPINE_NAVEL", bones)
+    return RigSpec(AZURE_KINECT, hips, "SPINE_NAVEL", bones)
 
 
 #: Neutral rest directions (unit, rest-pose axes) of the bones with ``rest=None``, in their

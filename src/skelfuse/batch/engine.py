@@ -33,7 +33,7 @@ from typing import Any
 from ..errors import InputError
 from .naming import Plan, Take
 from .state import BatchLock, done_rows, failed_row, remove_temporary, write_summary
-from .tasks import SAMPLE_SECONDS, calibrate_rig, fuse_take
+from .tasks import SAMPLE_SECONDS, calibrate_rig, fuse_take, rig_result
 
 __all__ = ["ENGINES", "BatchResult", "Progress", "batch_settings", "run_batch"]
 
@@ -179,6 +179,8 @@ def run_batch(plan: Plan, out_dir: str, settings: dict[str, Any], *, engine: str
             rig, name = key.split("/", 1)
             rows[key] = failed_row(Take(rig, name, {}), message)
         todo = [take for take in plan.takes if take.key not in done]
+        if done:
+            report(f"{len(done):,} takes done before, {len(todo):,} to fuse")
         result = BatchResult(rows, len(done), cleaned=cleaned)
         _write_manifest(plan, out_dir, settings)
         summary = os.path.join(out_dir, "summary.csv")
@@ -325,8 +327,7 @@ def _dask(plan: Plan, todo: list[Take], out_dir: str, settings: dict[str, Any],
                 yield kind, future.result()
             else:
                 error = _lost(future.exception(), future.key)
-                yield kind, ({"rig": what, "status": "failed", "error": error, "cameras": [],
-                              "takes": 0, "seconds": 0.0, "verdict": None, "path": None}
+                yield kind, (rig_result(what, status="failed", error=error)
                              if kind == "rig" else failed_row(what, error))
             future.release()
     finally:

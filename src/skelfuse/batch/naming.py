@@ -231,9 +231,8 @@ def discover(root: str | os.PathLike[str], scheme: str | None = None,
     if not rigs:
         raise InputError(f"no file here is named as the {chosen.name} scheme expects "
                          f"({len(files)} files looked at)", root)
-    plan = Plan(root, chosen.name, {}, ignored, [])
+    plan = Plan(root, chosen.name, {}, ignored, problems)
     failed = {key for key, _ in problems}
-    plan.problems = problems
     for rig in sorted(rigs):
         takes = [Take(rig, name, dict(sorted(cameras.items())))
                  for name, cameras in sorted(rigs[rig].items())

@@ -12,7 +12,7 @@ from typing import Any
 
 from ..errors import InputError
 from .naming import Plan, Take
-from .tasks import fingerprint, read_result, take_outputs
+from .tasks import fingerprint, read_result, take_outputs, take_row
 
 __all__ = ["SUMMARY_COLUMNS", "BatchLock", "done_rows", "failed_row", "remove_temporary",
            "write_summary"]
@@ -100,7 +100,5 @@ def remove_temporary(out_dir: str, rigs: list[str]) -> int:
 
 def failed_row(take: Take, error: str) -> dict[str, Any]:
     """The row of a take that never ran to its end (its worker died, it was named twice)."""
-    return {"rig": take.rig, "take": take.name, "status": "failed",
-            "cameras": " ".join(take.cameras), "frames": 0, "people": 0, "residual_mm": "",
-            "worst_residual_mm": None, "verdict": "failed", "calibration": "",
-            "seconds": 0.0, "output": "", "error": error}
+    return take_row({"rig": take.rig, "name": take.name, "cameras": take.cameras},
+                    error=error)

@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["calibrate_rig", "fingerprint", "fuse_take", "read_result", "rig_calibration_path",
-           "take_outputs"]
+           "rig_result", "take_outputs", "take_row"]
 
 #: Seconds of a rig's takes its calibration uses, by default (takes spread evenly over the
 #: rig): what ``skelfuse calibrate`` uses of a long recording, two minutes of motion, so a
@@ -121,6 +121,22 @@ def spread_order(n: int) -> list[int]:
     return order
 
 
+def rig_result(rig: str, **changes) -> dict:
+    """A rig's calibration result (see :func:`calibrate_rig`), ``changes`` on top of the
+    defaults of a rig with nothing to calibrate."""
+    return {"rig": rig, "status": "none", "path": None, "error": None, "cameras": [],
+            "takes": 0, "seconds": 0.0, "verdict": None, **changes}
+
+
+def take_row(take: dict, **changes) -> dict:
+    """A take's summary row (``state.SUMMARY_COLUMNS``), ``changes`` on top of the row of a
+    take that failed before it got anywhere."""
+    return {"rig": take["rig"], "take": take["name"], "status": "failed",
+            "cameras": " ".join(sorted(take["cameras"])), "frames": 0, "people": 0,
+            "residual_mm": "", "worst_residual_mm": None, "verdict": "failed",
+            "calibration": "", "seconds": 0.0, "output": "", "error": "", **changes}
+
+
 def calibrate_rig(rig: str, takes: list[dict], out_dir: str, settings: dict) -> dict:
     """Task: calibrate rig ``rig`` from its takes together (``skelfuse calibrate --takes``)
     and write ``RIG/calibration.json``; reuse that file when a batch with the same settings
@@ -142,8 +158,7 @@ def calibrate_rig(rig: str, takes: list[dict], out_dir: str, settings: dict) -> 
 
     started = time.perf_counter()
     path = rig_calibration_path(out_dir, rig)
-    result = {"rig": rig, "status": "none", "path": None, "error": None, "cameras": [],
-              "takes": 0, "seconds": 0.0, "verdict": None}
+    result = rig_result(rig)
     if settings.get("calibration"):
         return {**result, "status": "given", "path": settings["calibration"]}
     cameras, having = _calibration_set(takes)
@@ -327,11 +342,7 @@ def fuse_take(take: dict, rig: dict, out_dir: str, settings: dict) -> dict:
 
     started = time.perf_counter()
     paths = take_outputs(out_dir, take["key"], settings["format"])
-    row: dict[str, Any] = {
-        "rig": take["rig"], "take": take["name"], "status": "failed",
-        "cameras": " ".join(sorted(take["cameras"])),
-        "frames": 0, "people": 0, "residual_mm": "", "worst_residual_mm": None,
-        "verdict": "failed", "calibration": "", "seconds": 0.0, "output": "", "error": ""}
+    row = take_row(take)
     detail: dict[str, Any] = {}
     try:
         os.makedirs(os.path.dirname(paths["result"]), exist_ok=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections import Counter
 
 from ..errors import InputError
 from .common import EXIT_BAD_INPUT, EXIT_OK
@@ -40,9 +41,12 @@ def run(args: argparse.Namespace) -> int:
     settings = batch_settings(config, output_format=args.format, calibration=args.calibration,
                               sample=args.sample,
                               max_range=args.max_range, out_of_range=args.out_of_range)
-    done = {} if args.redo or not os.path.isdir(out_dir) else done_rows(plan, out_dir, settings)
-    print(_found(plan, done), file=sys.stderr)
+    print(_found(plan), file=sys.stderr)
     if args.dry_run:
+        done = ({} if args.redo or not os.path.isdir(out_dir) else
+                done_rows(plan, out_dir, settings))  # (a run reads them under its lock)
+        if done:
+            _say(f"{len(done):,} takes done before, {len(plan.takes) - len(done):,} to fuse")
         for take in plan.takes:
             state = "done" if take.key in done else "to fuse"
             print(f"{take.key}\t{' '.join(take.cameras)}\t{state}")
@@ -75,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _found(plan, done) -> str:
+def _found(plan) -> str:
     """What the folder holds, in a few lines."""
     lines = [f"skelfuse batch: {_count(plan.files, 'file')} in "
              f"{_count(len(plan.takes), 'take')} of {_count(len(plan.rigs), 'rig')}, named as "
@@ -83,18 +87,13 @@ def _found(plan, done) -> str:
              + (f"; {len(plan.ignored):,} other files left alone (such as "
                 f"{plan.ignored[0]})" if plan.ignored else "")]
     for rig in plan.rigs.values():
-        counts: dict[int, int] = {}
-        for take in rig.takes:
-            counts[len(take.cameras)] = counts.get(len(take.cameras), 0) + 1
-        shape = ", ".join(f"{n:,} with {c} camera{'s' * (c != 1)}"
+        counts = Counter(len(take.cameras) for take in rig.takes)
+        shape = ", ".join(f"{n:,} with {_count(c, 'camera')}"
                           for c, n in sorted(counts.items(), reverse=True))
         lines.append(f"  rig {rig.name}: {_count(len(rig.takes), 'take')} ({shape}); cameras "
                      f"{' '.join(rig.cameras)}")
     for key, problem in plan.problems[:5]:
         lines.append(f"  {key}: cannot be fused: {problem}")
-    if done:
-        lines.append(f"  {len(done):,} takes done before, {len(plan.takes) - len(done):,} "
-                     "to fuse")
     return "\n".join(lines)
 
 

@@ -25,8 +25,8 @@ from .camera import simulate_camera
 from .rigs import make_rig
 from .sensors import ErrorModel, get_sensor
 
-__all__ = ["MAX_PEOPLE", "SimulationResult", "build_folder", "check_folder", "place_motion",
-           "simulate", "simulate_to_folder"]
+__all__ = ["MAX_PEOPLE", "SimulationResult", "build_folder", "check_folder", "exported",
+           "place_motion", "simulate", "simulate_to_folder"]
 
 #: Second and later people stand this far to the first one's side (metres, world x) ...
 PERSON_SPACING = 1.3
@@ -276,6 +276,24 @@ def check_folder(output: str, motion, overwrite: bool) -> str:
     return parent
 
 
+def exported(result: SimulationResult, export: str | None
+             ) -> tuple[dict[str, CameraStream], Calibration]:
+    """What an export of ``result`` writes: each camera's stream and the calibration that
+    goes with the files. A format without timestamps (``.skeleton``) keeps every frame
+    (dropped ones empty) to stay in step with the other cameras, and its frame k is world
+    frame k, so its calibration has no clock offsets (``recording.skf`` keeps them)."""
+    recording = result.recording
+    calibration = recording.calibration
+    if export != "skeleton":
+        return dict(recording.cameras), calibration
+    calibration = Calibration(
+        {name: CameraCalibration(cam.world_from_camera, 0.0, cam.extra)
+         for name, cam in calibration.cameras.items()},
+        calibration.floor_normal, calibration.floor_d,
+        {**calibration.extra, "time_offsets": "zero: for the exported .skeleton files"})
+    return {name: result.full_streams[name] for name in recording.cameras}, calibration
+
+
 def _write_simulation(result: SimulationResult, folder: str, export: str | None) -> list[str]:
     """Write a simulation's files into ``folder``; returns their names."""
     from ..io.fused_csv import write_fused_csv
@@ -289,24 +307,13 @@ def _write_simulation(result: SimulationResult, folder: str, export: str | None)
         return os.path.join(folder, name)
 
     get_format("native").write(recording, out("recording.skf"), created=None)
-    calibration = recording.calibration
-    if export == "skeleton":
-        # .skeleton files carry no timestamps: their frame k is world frame k, so the
-        # calibration that goes with them has no clock offsets (recording.skf keeps them)
-        calibration = Calibration(
-            {name: CameraCalibration(cam.world_from_camera, 0.0, cam.extra)
-             for name, cam in calibration.cameras.items()},
-            calibration.floor_normal, calibration.floor_d,
-            {**calibration.extra, "time_offsets": "zero: for the exported .skeleton files"})
+    streams, calibration = exported(result, export)
     write_calibration(calibration, out("calibration.json"))
     truth = recording.truth
     write_fused_csv(out("truth.csv"), truth.timestamps, truth.positions, truth.person_ids,
                     truth.skeleton.joint_names)
     if export is not None:
         writer = FORMATS.writer(export)
-        for name, stream in recording.cameras.items():
-            # a format without timestamps keeps every frame (dropped ones empty) to stay
-            # in step with the other cameras
-            camera = result.full_streams[name] if export == "skeleton" else stream
-            writer.write(Recording.from_streams([camera]), out(f"{name}.{export}"))
+        for name, stream in streams.items():
+            writer.write(Recording.from_streams([stream]), out(f"{name}.{export}"))
     return written

@@ -47,11 +47,11 @@ def simulate_takes(folder: str | os.PathLike[str], scheme: str = "ntu", rigs: in
     from ..io.calibration import write_calibration
     from ..io.fused_csv import write_fused_csv
     from ..io.registry import FORMATS
-    from ..model.calibration import Calibration, CameraCalibration
+    from ..model.calibration import Calibration
     from ..model.recording import Recording
     from .chain import chain_motion
     from .sensors import get_sensor
-    from .simulate import simulate
+    from .simulate import exported, simulate
 
     if not 1 <= rigs <= len(RIGS):
         raise InputError(f"rigs must be from 1 to {len(RIGS)}, got {rigs!r}")
@@ -70,25 +70,20 @@ def simulate_takes(folder: str | os.PathLike[str], scheme: str = "ntu", rigs: in
                                   rate=model.rate, seed=take_seed)
             result = simulate(motion, RIGS[r], sensor, take_seed)
             name, names = take_names(scheme, first_rig + r, t, len(result.recording.cameras))
+            streams, calibration = exported(result, export)
             if truth is not None:
                 poses = result.recording.truth
                 os.makedirs(truth, exist_ok=True)
                 write_fused_csv(os.path.join(os.fspath(truth), f"{name}.csv"), poses.timestamps,
                                 poses.positions, poses.person_ids, poses.skeleton.joint_names)
-                true = result.recording.calibration
-                # .skeleton files have no timestamps: frame k is world frame k
-                cameras = {_camera(scheme, stem): CameraCalibration(
-                    cam.world_from_camera, 0.0 if export == "skeleton" else cam.time_offset,
-                    cam.extra) for stem, cam in zip(names, true.cameras.values(), strict=True)}
-                write_calibration(Calibration(cameras, true.floor_normal, true.floor_d,
-                                              dict(true.extra)),
+                cameras = dict(zip((_camera(scheme, stem) for stem in names),
+                                   calibration.cameras.values(), strict=True))
+                write_calibration(Calibration(cameras, calibration.floor_normal,
+                                              calibration.floor_d, dict(calibration.extra)),
                                   os.path.join(os.fspath(truth), f"{name}.calibration.json"))
-            for stem, (camera, stream) in zip(names, result.recording.cameras.items(),
-                                              strict=True):
-                # .skeleton keeps every frame (dropped ones empty) to stay in step
-                chosen = result.full_streams[camera] if export == "skeleton" else stream
+            for stem, stream in zip(names, streams.values(), strict=True):
                 path = os.path.join(os.fspath(folder), f"{stem}.{export}")
-                writer.write(Recording.from_streams([chosen]), path)
+                writer.write(Recording.from_streams([stream]), path)
                 written.append(path)
     return written
 

@@ -27,9 +27,11 @@ class SkfSink(BaseSink):
         self.calibration = calibration
         self.metadata = dict(metadata or {})
         self._memory = MemorySink()
+        self._open = False
 
     def open(self, skeleton: SkeletonDefinition, *, rate: float | None = None) -> None:
         self._memory.open(skeleton, rate=rate)
+        self._open = True
 
     def write_chunk(self, chunk: FusedChunk) -> None:
         self._memory.write_chunk(chunk)
@@ -38,7 +40,7 @@ class SkfSink(BaseSink):
         from ..io.native import write_native
         from ..model.recording import Recording
 
-        was_open = self._memory._open
+        was_open, self._open = self._open, False
         self._memory.close(error)
         if error is None and was_open:
             recording = Recording({}, self.calibration, self._memory.sequence(),
