@@ -9,9 +9,11 @@ default settings were chosen on the first (``--split tune``), and the figures re
 the second (``--split held-out``, the default). Per rig the table gives medians over clips and
 seeds of: fused MPJPE over the best single camera's, and over each baseline's; jitter over the
 truth's; lag; coverage of the joint-frames some camera sees; left/right label errors after the
-first second. "÷best,same" compares fusion with the best camera on the joint-frames that camera
-sees (fusion also covers frames where only weaker cameras see the person, which the plain ratio
-holds against it).
+first second. The table is offline fusion with the defaults (``skelfuse fuse``: bone lengths
+learned from the whole recording); below it, the online figures (lengths learned as they
+come, as ``Fuser.step`` and the live hub learn them). "÷best,same" compares fusion with the
+best camera on the joint-frames that camera sees (fusion also covers frames where only weaker
+cameras see the person, which the plain ratio holds against it).
 """
 
 from __future__ import annotations
@@ -100,7 +102,11 @@ def one(clip: str, rig: str, seed: int, rules: bool, sensor: str = "kinect2") ->
     same = evaluate(on_frames_of(fused, candidates[best_name]), truth)
     smoothed = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
         filter={"smooth": True})), truth)
+    online = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
+        constraints={"lengths": "running"})), truth)
     row = {
+        "online_mm": online.mpjpe_mm,
+        "online_jitter": online.jitter_m_s2 / online.jitter_truth_m_s2,
         "smooth_best": smoothed.mpjpe_mm / best.mpjpe_mm,
         "smooth_jitter": smoothed.jitter_m_s2 / smoothed.jitter_truth_m_s2,
         "best": result.mpjpe_mm / best.mpjpe_mm,
@@ -161,6 +167,12 @@ def main() -> None:
             if r["jitter"] > 1.5})
         print(f"  {rig:14s}{ratios.min():6.2f} – {ratios.max():5.2f}   "
               f"{', '.join(over) if over else '-'}")
+    print("online (bone lengths learned as they come, as live): fused mm, jitter / truth's "
+          "(median, max)")
+    for rig, items in rows.items():
+        print(f"  {rig:14s}{np.median([r['online_mm'] for r in items]):10.2f}"
+              f"{np.median([r['online_jitter'] for r in items]):10.2f}"
+              f"{np.max([r['online_jitter'] for r in items]):10.2f}")
     print("offline, --smooth (RTS): fused / best camera, jitter / truth's")
     for rig, items in rows.items():
         print(f"  {rig:14s}{np.median([r['smooth_best'] for r in items]):10.2f}"

@@ -183,12 +183,20 @@ def test_gating_rejects_a_spike_and_a_lost_joint_reacquires(front3):
     assert np.nanmedian(offset) == pytest.approx(0.4, abs=0.08)
 
 
-def test_offline_smoothing_is_more_accurate_and_smoother(front3):
+@pytest.mark.parametrize("lengths", ["running", "recording"])
+def test_offline_smoothing_is_smoother_and_no_less_accurate(front3, lengths):
+    """The RTS smoother is steadier than the filter with its one-frame lag. With bone
+    lengths learned as they come it is also more accurate; with the whole recording's
+    lengths (which the filtered estimates get too) as accurate, within half a millimetre."""
     truth = front3.truth
-    filtered = evaluate(fuse_recording(front3), truth)
-    smoothed = evaluate(fuse_recording(front3, config=FusionConfig().with_changes(
+    config = FusionConfig().with_changes(constraints={"lengths": lengths})
+    filtered = evaluate(fuse_recording(front3, config=config), truth)
+    smoothed = evaluate(fuse_recording(front3, config=config.with_changes(
         filter={"smooth": True})), truth)
-    assert smoothed.mpjpe_mm < filtered.mpjpe_mm
+    if lengths == "running":
+        assert smoothed.mpjpe_mm < filtered.mpjpe_mm
+    else:
+        assert smoothed.mpjpe_mm < filtered.mpjpe_mm + 0.5
     assert smoothed.jitter_m_s2 < filtered.jitter_m_s2
 
 

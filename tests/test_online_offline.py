@@ -21,6 +21,10 @@ FILTERS = {
     "none": {"filter": {"kind": "none"}},
 }
 
+#: Offline bone lengths as online learns them (``run`` otherwise first learns them from the
+#: whole recording, which ``step`` cannot: test_bone_lengths.py)
+RUNNING = {"lengths": "running"}
+
 
 @pytest.fixture(scope="module")
 def thesis90():
@@ -51,7 +55,7 @@ def _stepped(fuser: Fuser, recording) -> tuple[list, object]:
 @pytest.mark.parametrize("kind", list(FILTERS))
 def test_steps_give_exactly_what_run_gives(thesis90, kind, lag):
     config = FusionConfig().with_changes(**FILTERS[kind]).with_changes(
-        filter={"fixed_lag": lag})
+        filter={"fixed_lag": lag}, constraints=RUNNING)
     fuser = Fuser(thesis90.camera_names, [s.skeleton for s in thesis90.streams()],
                   thesis90.calibration, config)
     offline = fuser.run(thesis90)
@@ -161,7 +165,8 @@ def test_frames_pushed_one_at_a_time_give_what_run_gives(thesis90):
     from skelfuse.sync import default_tolerance, grid_period
 
     cameras, skeletons = thesis90.camera_names, [s.skeleton for s in thesis90.streams()]
-    fuser = Fuser(cameras, skeletons, thesis90.calibration)
+    fuser = Fuser(cameras, skeletons, thesis90.calibration,
+                  FusionConfig().with_changes(constraints=RUNNING))
     offline = fuser.run(thesis90)
     fuser.reset()
     streams = thesis90.streams()

@@ -30,12 +30,14 @@ def _player(rig, config=None, **kwargs):
 
 
 def _offline(rig, config):
-    """The offline fusion, person slots by tick: ``(T, J, 3)`` of the first person."""
+    """The offline fusion, person slots by tick: ``(T, J, 3)`` of the first person, with
+    bone lengths learned as they come, as the player (online, tick by tick) learns them."""
     from skelfuse.fusion.fuser import Fuser
 
     recording, source = rig
     fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
-                  recording.calibration, config)
+                  recording.calibration,
+                  config.with_changes(constraints={"lengths": "running"}))
     return fuser.run(source)
 
 

@@ -65,7 +65,9 @@ def fusion_config(args: argparse.Namespace, base: FusionConfig | None = None):
                                      ("process_noise", args.process_noise),
                                      ("fixed_lag", args.fixed_lag)) if v is not None},
         "rule": {"rule": args.rule} if args.rule else {},
-        "constraints": {"enabled": False} if args.no_constraints else {},
+        "constraints": {k: v for k, v in (("enabled", False if args.no_constraints else None),
+                                          ("lengths", getattr(args, "bones", None)))
+                        if v is not None},
         "outliers": {"enabled": False} if args.no_outliers else {},
         "labels": {"mirror": tuple(args.mirror)} if args.mirror else {},
         "particles": {PARTICLE_FLAGS[dest]: getattr(args, dest) for dest in given},

@@ -142,10 +142,19 @@ def _fusion_flags(parser: argparse.ArgumentParser) -> None:
                         help="particle filter: random seed (default 0; runs repeat exactly)")
 
 
+def _bones_flag(parser: argparse.ArgumentParser) -> None:
+    """Where an offline fusion takes bone lengths from."""
+    parser.add_argument("--bones", choices=["recording", "running"],
+                        help="each person's bone lengths: learned from the whole recording "
+                        "and held from the first frame (recording, the default), or learned "
+                        "as the recording goes, as live does (running)")
+
+
 def _fuses_as_fuse_does(parser: argparse.ArgumentParser, run: str) -> None:
     """The flags of a command that fuses recordings as ``fuse`` does (but for ``--smooth``,
     which only ``fuse`` offers), and the command to run."""
     _fusion_flags(parser)
+    _bones_flag(parser)
     _sample_flag(parser)
     _reading(parser)
     parser.set_defaults(run=run, smooth=False)
@@ -320,6 +329,7 @@ def _batch_parser(commands) -> None:
     _fusion_flags(batch)
     batch.add_argument("--smooth", action="store_true",
                        help="offline Rauch-Tung-Striebel smoothing (best accuracy)")
+    _bones_flag(batch)
     _reading(batch)
     batch.set_defaults(run="batch")
 
@@ -443,6 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     _fusion_flags(fuse)
     fuse.add_argument("--smooth", action="store_true",
                       help="offline Rauch-Tung-Striebel smoothing (best accuracy, not live)")
+    _bones_flag(fuse)
     _sample_flag(fuse)
     _reading(fuse)
     fuse.set_defaults(run="fuse")

@@ -22,6 +22,7 @@ __all__ = [
     "BOUNDS",
     "CHOICES",
     "FILTERS",
+    "LENGTHS",
     "MOTION_MODELS",
     "RULES",
     "AssociationConfig",
@@ -35,6 +36,8 @@ __all__ = [
     "RuleConfig",
 ]
 
+#: Where offline fusion takes bone lengths from (:attr:`ConstraintConfig.lengths`).
+LENGTHS = ("recording", "running")
 #: Update rules: the thesis's five (§3.2.5, chapter 4) and information-weighted fusion.
 RULES = ("covariance", "sequential", "average", "weighted-average", "best-camera",
          "extended-best-camera")
@@ -307,6 +310,13 @@ class ConstraintConfig:
     #: Passes over the skeleton per frame: correcting one bone nudges its neighbours, so a
     #: few passes let the corrections settle.
     sweeps: int = 3
+    #: Where offline fusion (``Fuser.run``, ``skelfuse fuse``) takes each person's bone
+    #: lengths from. ``recording``: learned from the whole recording first, then every frame
+    #: is held to them from the first, so nobody grows while the trackers settle (a tracker
+    #: such as the Azure Kinect's reports bones up to a fifth short for its first seconds).
+    #: ``running``: learned as the recording goes, exactly as online. Online (``Fuser.step``)
+    #: there is no whole recording: lengths are always learned as they come.
+    lengths: str = "recording"
 
     def __post_init__(self) -> None:
         _check(self, "constraints")
@@ -420,7 +430,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
 #: The names a text field may take.
 CHOICES: dict[str, tuple[str, ...]] = {
     "filter.kind": FILTERS, "filter.motion": MOTION_MODELS, "particles.resampler": RESAMPLERS,
-    "particles.estimator": ESTIMATORS, "rule.rule": RULES,
+    "particles.estimator": ESTIMATORS, "rule.rule": RULES, "constraints.lengths": LENGTHS,
 }
 
 

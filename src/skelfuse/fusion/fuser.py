@@ -24,6 +24,7 @@ from ..model.skeletons import SkeletonDefinition, get_skeleton
 from ..sync.synchroniser import Synchroniser
 from . import state
 from .config import FusionConfig
+from .lengths import recording_lengths_pass
 from .observe import (
     Observations,
     frames_for_ticks,
@@ -160,7 +161,9 @@ class Fuser:
         one-frame fixed lag (the default) each step returns the tick before it, smoothed with
         this tick's measurements, so the first step returns None; :meth:`flush` returns the
         last. The same post-processing as :meth:`run` (the lag, the Holt and One Euro
-        baselines), so a session of steps gives exactly what ``run`` gives."""
+        baselines), so a session of steps gives exactly what ``run`` gives with bone lengths
+        learned as they come (``constraints.lengths = "running"``: online there is no whole
+        recording to learn them from first)."""
         raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
         ready = list(self._fuse_block(raw, self._online, store=False))
         return _frame(ready[0]) if ready else None
@@ -251,15 +254,30 @@ class Fuser:
         Only the frames each chunk needs are read from ``recording`` (a
         :class:`~skelfuse.io.source.RecordingSource` reads them from disk), and the filter's
         state goes on from chunk to chunk, so memory does not grow with the recording and
-        the estimates are those of one pass over every tick.
+        the estimates are those of one pass over every tick. With bone constraints and
+        ``constraints.lengths = "recording"`` (the default), the estimates are then held to
+        each person's lengths learned over the whole recording (:mod:`.lengths`; nothing is
+        yielded before the first pass ends); with ``"running"`` they are exactly what
+        :meth:`step` gives, tick by tick.
         """
         if isinstance(recording, Recording):
             recording = RecordingSource.from_recording(recording)
         self._check_cameras(recording)
-        self.reset()
         streams = recording.streams()
         offsets = [self.calibration.camera(s.name).time_offset for s in streams]
         ticks = tick_grid(streams, offsets, self.config.rate)
+        constraints = self.config.constraints
+        if not constraints.enabled or constraints.lengths != "recording":
+            yield from self._pass(streams, offsets, ticks, progress)
+            return
+        yield from recording_lengths_pass(
+            lambda report: self._pass(streams, offsets, ticks, report),
+            lambda: self._state, ticks.size, self.config.association.max_people,
+            self.skeleton, constraints, progress)
+
+    def _pass(self, streams, offsets, ticks: np.ndarray, progress) -> Iterator[FusedChunk]:
+        """One pass of the tick loop over ``ticks``, from a fresh state."""
+        self.reset()
         post = PostProcess(self.config, self.skeleton)
         size = self._chunk_ticks(streams)
         for start in range(0, ticks.size, size):

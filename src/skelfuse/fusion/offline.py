@@ -9,7 +9,8 @@ returns and ``skelfuse fuse`` writes:
   tick of a chunk waits for the next chunk);
 - ``--smooth`` runs the Rauch–Tung–Striebel smoother backwards over windows of
   :data:`SMOOTH_WINDOW` ticks, each reaching :data:`SMOOTH_LOOKAHEAD` ticks past what it
-  emits, then constrains bone lengths to each person's median over the window;
+  emits (bone lengths are then held to those of the whole recording, :mod:`.lengths`, or
+  with ``constraints.lengths = "running"`` to each person's median over the window);
 - the ``holt`` and ``one-euro`` baselines smooth each person's unfiltered estimates.
 
 Chunks are :class:`FusedChunk` objects in the tick loop's slot layout; :class:`PoseCollector`
@@ -138,16 +139,20 @@ class PostProcess:
                 full[start:start + len(c), np.searchsorted(slots, used)] = part[key]
                 start += len(c)
             kept[key] = full
-        smoothed = rts_smooth(out, ids, kept, self.config.filter.motion == "zero-velocity")
+        smoothed, smoothed_spreads = rts_smooth(out, ids, kept,
+                                                self.config.filter.motion == "zero-velocity")
         drop_impossible(smoothed, self.config.observation.body_radius, self.skeleton)
         emit = waiting if final else waiting - SMOOTH_LOOKAHEAD
         result = smoothed[:emit]
-        if self.config.constraints.enabled:
-            result = constrain_sequence(result, ids[:emit], self.skeleton,
-                                        self.config.constraints)
+        constraints = self.config.constraints
+        if constraints.enabled and constraints.lengths == "running":
+            # (with lengths from the whole recording, they are held to those afterwards)
+            result = constrain_sequence(result, ids[:emit], self.skeleton, constraints)
         template = self._window[0][0]
         positions = np.full((emit, *template.positions.shape[1:]), np.nan)
         positions[:, slots] = result
+        spreads = np.full(positions.shape[:3], np.nan)
+        spreads[:, slots] = np.where(np.isfinite(result[..., 0]), smoothed_spreads[:emit], np.nan)
         all_ids = np.full((emit, template.ids.shape[1]), -1, np.int64)
         all_ids[:, slots] = ids[:emit]
         # the look-ahead ticks wait, unsmoothed, for the next window
@@ -160,7 +165,7 @@ class PostProcess:
             tail.positions[:, slots] = out[rest]
             tail.ids[:, slots] = ids[rest]
             self._window = [(tail, {key: value[rest] for key, value in kept.items()}, slots)]
-        yield FusedChunk(times[:emit], positions, all_ids)
+        yield FusedChunk(times[:emit], positions, all_ids, spreads)
 
 
 def _with_lag(now: np.ndarray, lagged: np.ndarray, same: np.ndarray) -> np.ndarray:
@@ -278,7 +283,9 @@ def rts_smooth(out, out_ids, stored, zero_velocity: bool) -> np.ndarray:
     joint, where the same person holds the slot in both ticks and the joint is estimated.
     ``out`` ``(K, S, J, 3)`` metres, ``out_ids`` ``(K, S)``; ``stored`` the filter's states
     (``xs_f``, ``ps_f``, ``xs_p``, ``ps_p``, ``dts``) of the same ticks. The last tick is
-    taken as final (the smoother starts from it).
+    taken as final (the smoother starts from it). Returns the smoothed positions and each
+    joint's spread ``(K, S, J)`` metres (the RMS per-axis standard deviation of the
+    smoothed position), as the tick loop emits them.
     """
     xs_f, ps_f, xs_p, ps_p, dts = (stored[k] for k in ("xs_f", "ps_f", "xs_p", "ps_p", "dts"))
     ticks = out.shape[0]
@@ -304,4 +311,5 @@ def rts_smooth(out, out_ids, stored, zero_velocity: bool) -> np.ndarray:
     result = out.copy()
     finite = np.isfinite(out[..., 0])
     result[finite] = smoothed[..., :3][finite]
-    return result
+    variance = np.trace(p_s[..., :3, :3], axis1=-2, axis2=-1) / 3.0
+    return result, np.sqrt(np.maximum(variance, 0.0))

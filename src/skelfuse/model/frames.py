@@ -78,8 +78,7 @@ class FusedChunk:
         ``(K, S)`` int64 person id in each slot, -1 where none.
     spreads:
         ``(K, S, J)`` metres, each joint's uncertainty (the RMS per-axis standard deviation
-        of its position), NaN where none; None where the source gives none (a fused CSV,
-        the RTS smoother's output).
+        of its position), NaN where none; None where the source gives none (a fused CSV).
     """
 
     times: np.ndarray

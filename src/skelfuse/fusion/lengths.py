@@ -1,0 +1,134 @@
+"""Offline bone lengths: each person's, learned from the whole recording, held from frame 0.
+
+Online, a person's bone lengths are learned as the recording goes: the kernel keeps a
+histogram of each bone's measured length (frames with both ends tracked) and holds the
+estimate to its median (:mod:`.kernel.bones`). The first seconds are then fused with lengths
+that are not known yet, or still settling: the Azure Kinect's tracker reports the whole body
+up to a fifth small for its first seconds, and the fused skeleton grew with it.
+
+Offline nothing forces that. With ``constraints.lengths = "recording"`` (the default),
+:meth:`~skelfuse.fusion.fuser.Fuser.chunks` fuses the whole recording once, keeping each
+person's learned lengths as they stand when the person is last seen (the median of every
+frame of theirs), and then holds every frame's estimate to them with the kernel's own
+correction (:func:`~.kernel.bones.constrain_bones`: a bone outside the tolerance brought
+inside, then pulled ``stiffness`` of the rest of the way; the two ends of a bone move in
+proportion to their variances where the estimates carry them). A person's bones have one
+set of lengths for the whole recording.
+
+The first pass's estimates are kept in memory when they fit in :data:`KEEP_BYTES`; a longer
+recording is fused twice, the second time only to be corrected: the tick loop is
+deterministic, so both passes see the same people under the same ids.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from ..model.frames import FusedChunk
+from ..model.skeletons import SkeletonDefinition
+
+__all__ = ["KEEP_BYTES", "RecordingLengths", "hold_to_recording_lengths", "recording_lengths_pass"]
+
+#: The first pass's estimates are kept in memory up to this size (about half an hour of six
+#: people of 25 joints at 30 Hz); longer recordings are fused twice.
+KEEP_BYTES = 256 * 2**20
+
+
+class RecordingLengths:
+    """Each person's bone lengths as the tick loop learned them over the whole recording.
+
+    :meth:`see` is called with the kernel state after each chunk of ticks: every person slot
+    that holds an id gives its learned lengths ``(N,)`` and how many samples they rest on,
+    and a person's best-founded (most samples) lengths are kept. A slot keeps its person's
+    learning until another person takes it, so a person is seen at their end unless the slot
+    was taken again within the same chunk (then their lengths from an earlier chunk are used,
+    or, if they lived within one chunk, their estimates are left as the tick loop made
+    them).
+    """
+
+    def __init__(self) -> None:
+        self._lengths: dict[int, np.ndarray] = {}
+        self._samples: dict[int, int] = {}
+
+    def see(self, kernel_state) -> None:
+        """Take the learned lengths of every person in ``kernel_state``'s slots."""
+        ids = kernel_state.people.person_ids
+        bones = kernel_state.bones
+        for p in np.flatnonzero(ids >= 0):
+            person = int(ids[p])
+            samples = int(bones.count[p].sum())
+            if samples > self._samples.get(person, 0):
+                self._samples[person] = samples
+                self._lengths[person] = bones.learned[p].copy()
+
+    def lengths(self) -> dict[int, np.ndarray]:
+        """Person id -> ``(N,)`` metres (0 for a bone never learned)."""
+        return dict(self._lengths)
+
+
+def hold_to_recording_lengths(chunk: FusedChunk, lengths: dict[int, np.ndarray],
+                              skeleton: SkeletonDefinition, constraints) -> FusedChunk:
+    """``chunk``'s estimates, each person's held to their ``lengths`` (``(N,)`` metres per
+    id) with :func:`~.kernel.bones.constrain_bones` and ``constraints``' tolerance, stiffness
+    and sweeps. A joint's variance is its spread squared where the chunk carries spreads
+    (a well-seen joint moves less), otherwise both ends of a bone move equally."""
+    from .kernel.bones import constrain_bones
+
+    positions = chunk.positions.copy()
+    bones = skeleton.bones.astype(np.int64)
+    joints = skeleton.n_joints
+    equal = np.tile(np.eye(6), (joints, 1, 1))
+    covariance = np.zeros((joints, 6, 6))
+    ok = np.isfinite(positions).all(axis=-1)
+    for tick, slot in zip(*np.nonzero(chunk.ids >= 0), strict=True):
+        learned = lengths.get(int(chunk.ids[tick, slot]))
+        if learned is None:
+            continue
+        variances = None if chunk.spreads is None else chunk.spreads[tick, slot] ** 2
+        if variances is not None and np.isfinite(variances[ok[tick, slot]]).all():
+            for axis in range(3):
+                covariance[:, axis, axis] = np.nan_to_num(variances)
+            weights = covariance
+        else:
+            weights = equal
+        constrain_bones(positions[tick, slot], weights, ok[tick, slot], learned, bones,
+                        constraints.tolerance, constraints.stiffness, constraints.sweeps)
+    return FusedChunk(chunk.times, positions, chunk.ids, chunk.spreads)
+
+
+def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[FusedChunk]],
+                           kernel_state: Callable[[], object], ticks: int, slots: int,
+                           skeleton: SkeletonDefinition, constraints,
+                           progress=None) -> Iterator[FusedChunk]:
+    """Fuse with lengths from the whole recording: ``fuse_pass(progress)`` runs the tick
+    loop over the recording from the start (a fresh state each call), yielding its final
+    chunks; ``kernel_state()`` is the state it advances. The first pass learns, the kept
+    (or, past :data:`KEEP_BYTES`, re-fused) estimates are held to what it learned.
+    ``progress(done, total)`` counts the ticks of both passes when there are two."""
+    per_tick = slots * skeleton.n_joints * 8 * 4  # positions and spreads
+    keep = ticks * per_tick <= KEEP_BYTES
+    passes = 1 if keep else 2
+
+    def counted(offset: int):
+        if progress is None:
+            return None
+        return lambda done, total: progress(offset + done, passes * total)
+
+    learned = RecordingLengths()
+    kept: list[FusedChunk] = []
+    for chunk in fuse_pass(counted(0)):
+        learned.see(kernel_state())
+        if keep:  # (a copy: a one-tick block's output buffers are reused)
+            kept.append(FusedChunk(chunk.times.copy(), chunk.positions.copy(),
+                                   chunk.ids.copy(), _copy(chunk.spreads)))
+    learned.see(kernel_state())
+    lengths = learned.lengths()
+    second = kept if keep else fuse_pass(counted(ticks))
+    for chunk in second:
+        yield hold_to_recording_lengths(chunk, lengths, skeleton, constraints)
+
+
+def _copy(values: np.ndarray | None) -> np.ndarray | None:
+    return None if values is None else values.copy()
