@@ -128,7 +128,7 @@ def test_demo_runs_with_no_files_and_writes_its_outputs(tmp_path):
     result = _run("demo", "-o", str(out))
     assert result.returncode == 0, result.stderr
     assert {"recording.skf", "calibration.json", "fused.csv", "error_per_joint.png",
-            "trajectory_HandRight.png"} <= set(os.listdir(out))
+            "trajectory_HandRight.png", "report.html"} <= set(os.listdir(out))
     lines = result.stdout.strip().splitlines()
     for row in ("best camera (", "naive average", "confidence-weighted average",
                 "winner-takes-all", "Holt", "One Euro", "thesis: sequential",

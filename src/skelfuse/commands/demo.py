@@ -6,7 +6,8 @@ camera alone, the best camera, the naive and the confidence-weighted average, wi
 per joint, Holt smoothing (the Kinect SDK's filter) and One Euro on the weighted average, and
 each of the thesis's update rules with a constant-velocity Kalman filter, and the particle
 filter. Prints one table,
-writes the fused CSV and a small report (error per joint, a hand's trajectory) into the output
+writes the fused CSV, two figures (error per joint, a hand's trajectory) and the HTML report
+(``report.html``, as ``skelfuse report`` writes it) into the output
 folder, and ends with ``demo: fused MPJPE X mm, best camera Y mm``.
 """
 
@@ -81,8 +82,14 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
     figures = write_report(output, truth,
                            {name: estimates[name] for name in figure_rows}, figure_rows)
     yield format_table(rows)
+    from ..evaluation.html_report import build_report
+    from ..io.atomic import atomic_write_text
+
+    page = build_report(recording, recording.calibration, fused, truth=truth, config=default,
+                        rows=figure_rows, title=f"skelfuse demo: {DEMO_CLIP} on {DEMO_RIG}")
+    atomic_write_text(os.path.join(output, "report.html"), page)
     written = ["recording.skf", "calibration.json", "fused.csv",
-               *(os.path.basename(f) for f in figures)]
+               *(os.path.basename(f) for f in figures), "report.html"]
     yield f"demo: wrote {', '.join(written)} in {output}"
     yield (f"demo: fused MPJPE {rows[next(iter(rows))].mpjpe_mm:.1f} mm, "
            f"best camera {rows[best].mpjpe_mm:.1f} mm")

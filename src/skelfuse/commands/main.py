@@ -439,6 +439,28 @@ def build_parser() -> argparse.ArgumentParser:
     _reading(evaluate)
     evaluate.set_defaults(run="evaluate")
 
+    report = commands.add_parser(
+        "report", help="one self-contained HTML page of figures of a fusion",
+        description="Fuse the cameras (or read --fused) and write one HTML page with every "
+        "figure embedded: each joint's error, a joint's trajectory, left/right labels, each "
+        "camera's share and weight, the update rules, particles against error, bone "
+        "lengths. The figures that need ground truth need --truth (or inputs that carry it).")
+    report.add_argument("inputs", nargs="+", metavar="INPUT",
+                        help="camera recordings (PATH or NAME=PATH), as fuse takes them")
+    report.add_argument("-o", "--output", required=True, metavar="REPORT.html")
+    report.add_argument("--truth", metavar="RECORDING",
+                        help="a recording with ground truth (skelfuse simulate's .skf)")
+    report.add_argument("--fused", metavar="FUSED.csv",
+                        help="a fusion already made (skelfuse fuse's CSV) instead of fusing")
+    report.add_argument("--calibration", metavar="CALIB.json")
+    report.add_argument("--joint", metavar="NAME",
+                        help="the joint whose trajectory is drawn (default the right hand)")
+    report.add_argument("--title", default="skelfuse report")
+    _fusion_flags(report)
+    _bones_flag(report)
+    _reading(report)
+    report.set_defaults(run="report", smooth=False)
+
     fuse = commands.add_parser(
         "fuse", help="fuse several cameras into one skeleton per person",
         description="Fuse the skeletons of several cameras. Writes the fused-skeleton CSV "
