@@ -6,6 +6,7 @@ file itself (figures are embedded ``data:`` images, the style is in the page).
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import pytest
@@ -99,4 +100,12 @@ def test_a_fused_file_is_reported_as_it_is(tmp_path, capsys):
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "Tail" in error[0]
     assert main(["report", str(simulated / "recording.skf"), "-o", str(tmp_path / "r.txt")]) == 2
+    assert main(["report", str(simulated / "recording.skf"), "--seconds", "0",
+                 "-o", str(tmp_path / "bad.html")]) == 2
+    # the first seconds of a longer recording, the given fusion cut to them
+    short = tmp_path / "short.html"
+    assert main(["report", str(simulated / "recording.skf"), "--fused", str(fused),
+                 "--seconds", "3", "-o", str(short)]) == 0
+    ticks = int(re.search(r"(\d+) ticks", short.read_text()).group(1))
+    assert 85 <= ticks <= 100  # 3 s at 30 Hz (the cameras' clocks a few frames apart)
     assert not (tmp_path / "bad.html").exists() and not (tmp_path / "r.txt").exists()

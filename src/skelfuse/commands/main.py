@@ -456,6 +456,8 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--joint", metavar="NAME",
                         help="the joint whose trajectory is drawn (default the right hand)")
     report.add_argument("--title", default="skelfuse report")
+    report.add_argument("--seconds", type=_finite, metavar="S",
+                        help="report on the first S seconds (default: all, up to 600)")
     _fusion_flags(report)
     _bones_flag(report)
     _reading(report)

@@ -27,6 +27,8 @@ def run(args: argparse.Namespace) -> int:
 
     check_output(args.output, [*args.inputs, args.truth, args.fused, args.calibration],
                  ".html", "report writes one HTML page")
+    from ..evaluation.html_report import LONGEST_S, first_seconds
+
     recording = read_recording(args.inputs, **read_options(args))
     truth = None
     if args.truth is not None:
@@ -42,6 +44,15 @@ def run(args: argparse.Namespace) -> int:
                                              args.calibration, notify=note)
     finally:
         note(None)
+    if args.seconds is not None and args.seconds <= 0:
+        raise InputError(f"--seconds must be more than 0, got {args.seconds:g}")
+    seconds = LONGEST_S if args.seconds is None else args.seconds
+    duration = max((s.duration() for s in recording.streams()), default=0.0)
+    if duration > seconds:
+        if args.seconds is None:
+            print(f"skelfuse report: the recording is {duration:.0f} s long; reporting its "
+                  f"first {seconds:.0f} s (--seconds to choose)", file=sys.stderr)
+        recording = first_seconds(recording, calibration, seconds)
     config = fusion_config(args)
     fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
                   calibration, config)
@@ -49,14 +60,20 @@ def run(args: argparse.Namespace) -> int:
         fuser.skeleton.index(args.joint)  # an unknown joint is an error before any work
     if args.fused is not None:
         fused = read_estimate(args.fused)
+        end = min(s.timestamps[-1] + calibration.camera(s.name).time_offset
+                  for s in recording.streams() if s.n_frames)
+        keep = fused.timestamps <= end + 0.1
+        fused = type(fused)(fused.timestamps[keep], fused.positions[keep], fused.person_ids,
+                            fused.skeleton)
         if fused.skeleton.name != fuser.skeleton.name:
             raise InputError(f"holds {fused.skeleton.name} skeletons; these cameras fuse "
                              f"into {fuser.skeleton.name}", args.fused)
     else:
         from ..fusion.warmup import warm_up
 
-        warm_up(config, config.with_changes(filter={"kind": "particle"}),
-                note=CompileNote("report"))
+        kinds = [config] + ([config.with_changes(filter={"kind": "particle"})]
+                            if truth is not None else [])  # (the particle figure needs truth)
+        warm_up(*kinds, note=CompileNote("report"))
         fused = fuser.run(recording)
     if fused.person_ids.size == 0:
         raise InputError("no person was fused: nothing to report", args.inputs[0])

@@ -29,7 +29,11 @@ from ..model.recording import PoseSequence, Recording
 from .figures import PALETTE, plot_error_per_joint, plot_trajectory
 from .metrics import Evaluation, evaluate
 
-__all__ = ["PARTICLE_COUNTS", "PARTICLE_SECONDS", "build_report"]
+__all__ = ["LONGEST_S", "PARTICLE_COUNTS", "PARTICLE_SECONDS", "build_report", "first_seconds"]
+
+#: A longer recording is reported on its first this many seconds (an hour of figures at
+#: 30 Hz is unreadable, and its observations alone would take gigabytes).
+LONGEST_S = 600.0
 
 #: Particles per joint tried for the particle-count figure, and how much of the recording.
 PARTICLE_COUNTS = (100, 300, 1000, 3000, 10000)
@@ -248,7 +252,7 @@ def _bars(values: Mapping[str, float], title: str, ylabel: str) -> bytes:
     return _png(figure)
 
 
-def _first_seconds(recording: Recording, calibration, seconds: float) -> Recording:
+def first_seconds(recording: Recording, calibration, seconds: float) -> Recording:
     """The first ``seconds`` of ``recording`` on the world clock (every camera cut there)."""
     from dataclasses import replace
 
@@ -270,7 +274,7 @@ def _particles_figure(recording: Recording, calibration, truth: PoseSequence, co
                       progress) -> bytes:
     from ..fusion.fuser import fuse_recording
 
-    short = _first_seconds(recording, calibration, PARTICLE_SECONDS)
+    short = first_seconds(recording, calibration, PARTICLE_SECONDS)
     errors = []
     for count in PARTICLE_COUNTS:
         progress(f"particle filter, {count:,} particles per joint")
