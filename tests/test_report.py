@@ -82,6 +82,29 @@ def test_without_ground_truth_the_figures_that_need_none_are_drawn(browser, tmp_
     assert requests == [out.as_uri()]
 
 
+def test_with_two_people_the_figures_are_of_the_person_asked_for(tmp_path, capsys):
+    """Two people on the rig: each fused person has their own figures, drawn against their
+    own truth; an id the fusion lacks is one line and exit status 2."""
+    from skelfuse.io.native import write_native
+    from skelfuse.sim.simulate import simulate
+
+    path = tmp_path / "two.skf"
+    write_native(simulate("cmu_131_01", "thesis-90", "kinect2", 5, people=2).recording, path)
+    pages = {}
+    for person in (0, 1):
+        out = tmp_path / f"p{person}.html"
+        assert main(["report", str(path), "--person", str(person), "-o", str(out)]) == 0
+        pages[person] = out.read_text()
+        assert f"figures of person {person}" in pages[person]
+    # another person, other figures
+    figure = [page.split('id="trajectory"')[1][:5000] for page in pages.values()]
+    assert figure[0] != figure[1]
+    capsys.readouterr()
+    assert main(["report", str(path), "--person", "7", "-o", str(tmp_path / "x.html")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "no fused person 7" in error[0]
+
+
 def test_a_fused_file_is_reported_as_it_is(tmp_path, capsys):
     """--fused takes a fusion already made; a bad joint name or output name is one line and
     exit status 2, before any work, and nothing is written."""

@@ -455,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--calibration", metavar="CALIB.json")
     report.add_argument("--joint", metavar="NAME",
                         help="the joint whose trajectory is drawn (default the right hand)")
+    report.add_argument("--person", type=_integer, metavar="ID",
+                        help="the fused person the figures are of (default: the one "
+                        "estimated in the most frames)")
     report.add_argument("--title", default="skelfuse report")
     report.add_argument("--seconds", type=_finite, metavar="S",
                         help="report on the first S seconds (default: all, up to 600)")

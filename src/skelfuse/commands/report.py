@@ -15,7 +15,7 @@ from .common import EXIT_OK, Note, check_output, read_options
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
-    from ..evaluation.html_report import build_report
+    from ..evaluation.html_report import build_report, person_column
     from ..evaluation.report import read_estimate
     from ..fusion.fuser import Fuser
     from ..io import read_recording
@@ -77,8 +77,9 @@ def run(args: argparse.Namespace) -> int:
         fused = fuser.run(recording)
     if fused.person_ids.size == 0:
         raise InputError("no person was fused: nothing to report", args.inputs[0])
+    person_column(fused, args.person)  # an unknown person is one line, before the figures
     page = build_report(recording, calibration, fused, truth=truth, config=config,
-                        joint=args.joint, title=args.title,
+                        joint=args.joint, person=args.person, title=args.title,
                         progress=lambda text: print(f"skelfuse report: {text}",
                                                     file=sys.stderr, flush=True))
     atomic_write_text(args.output, page)

@@ -2,7 +2,8 @@
 
 Every figure is a PNG drawn by matplotlib (no pyplot, no global state) and embedded in the
 page as a ``data:`` URI, with the CSS in the page too, so the file opens anywhere, offline,
-and asks for nothing beyond itself. The figures, for the first fused person:
+and asks for nothing beyond itself. The figures, for one fused person (``--person``; by
+default the one estimated in the most frames):
 
 - with ground truth: the error of each joint for the fusion, each camera and the baselines;
   the thesis's update rules compared (its table 4.1); the particle filter's error against
@@ -82,10 +83,11 @@ def _running_mean(values: np.ndarray, width: int) -> np.ndarray:
 
 
 class _Inputs:
-    """The recording's observations on the fused skeleton, matched to the first fused
-    person tick by tick (the nearest body of each camera to the fused pelvis)."""
+    """The recording's observations on the fused skeleton, matched to one fused person
+    (column ``column``) tick by tick (the nearest body of each camera to the fused pelvis)."""
 
-    def __init__(self, recording: Recording, calibration, fused: PoseSequence, config) -> None:
+    def __init__(self, recording: Recording, calibration, fused: PoseSequence, config,
+                 column: int) -> None:
         from ..fusion.observe import frames_from_recording, observations
 
         prepared = observations(frames_from_recording(recording, calibration), calibration,
@@ -94,7 +96,7 @@ class _Inputs:
         self.times = prepared.tick_times
         self.skeleton = fused.skeleton
         index = np.searchsorted(fused.timestamps, self.times).clip(0, fused.timestamps.size - 1)
-        person = fused.positions[index, 0]
+        person = fused.positions[index, column]
         period = float(np.median(np.diff(self.times))) if self.times.size > 1 else 1 / 30
         far = np.abs(fused.timestamps[index] - self.times) > period / 2
         person[far] = np.nan
@@ -216,10 +218,21 @@ def _bones_figure(inputs: _Inputs) -> bytes:
     return _png(figure)
 
 
+def _truth_column(fused: PoseSequence, truth: PoseSequence | None, person_id: int) -> int:
+    """The truth's person (column) matched to fused person ``person_id`` (0 unmatched)."""
+    if truth is None:
+        return 0
+    for truth_id, estimate_id in evaluate(fused, truth).person_matches:
+        if estimate_id == person_id:
+            return int(np.flatnonzero(truth.person_ids == truth_id)[0])
+    return 0
+
+
 def _trajectory_figure(inputs: _Inputs, joint: str, truth: PoseSequence | None,
-                       fused: PoseSequence) -> bytes:
+                       fused: PoseSequence, truth_column: int) -> bytes:
     if truth is not None:
-        return _from_file(lambda path: plot_trajectory(truth, {"skelfuse": fused}, joint, path))
+        return _from_file(lambda path: plot_trajectory(truth, {"skelfuse": fused}, joint, path,
+                                                       person=truth_column))
     j = inputs.skeleton.index(joint)
     figure = _figure(12, 7)
     t = inputs.times - inputs.times[0]
@@ -314,16 +327,32 @@ td,th{padding:.2em .6em;border-bottom:1px solid #eee;text-align:right}
 td:first-child,th:first-child{text-align:left}"""
 
 
+def person_column(fused: PoseSequence, person: int | None) -> int:
+    """The column of fused person id ``person`` (default: the one estimated in the most
+    frames); an id the fusion lacks is an :class:`~skelfuse.errors.InputError`."""
+    from ..errors import InputError
+
+    if person is None:
+        frames = np.isfinite(fused.positions[..., 0]).any(axis=2).sum(axis=0)
+        return int(np.argmax(frames))
+    found = np.flatnonzero(fused.person_ids == person)
+    if found.size == 0:
+        ids = ", ".join(str(int(i)) for i in fused.person_ids)
+        raise InputError(f"no fused person {person}: the fusion has person ids {ids}")
+    return int(found[0])
+
+
 def build_report(recording: Recording, calibration, fused: PoseSequence, *,
                  truth: PoseSequence | None = None, config=None, joint: str | None = None,
-                 title: str = "skelfuse report", progress=None,
+                 person: int | None = None, title: str = "skelfuse report", progress=None,
                  rows: Mapping[str, Evaluation] | None = None) -> str:
     """The report page for ``recording`` (its cameras, world frame by ``calibration``) and
-    its fusion ``fused``; ``truth`` adds the figures that need ground truth. ``joint`` (a
-    name of the fused skeleton; default the right hand or wrist) is the one whose
-    trajectory is drawn. ``rows`` are evaluations already made (the fusion first), else
-    they are made here against the baselines. ``progress(text)`` hears each long step.
-    Returns the HTML text."""
+    its fusion ``fused``; ``truth`` adds the figures that need ground truth. The figures
+    are of fused person id ``person`` (default: the one estimated in the most frames);
+    ``joint`` (a name of the fused skeleton; default the right hand or wrist) is the one
+    whose trajectory is drawn. ``rows`` are evaluations already made (the fusion first),
+    else they are made here against the baselines. ``progress(text)`` hears each long
+    step. Returns the HTML text."""
     from ..evaluation.baselines import baselines
     from ..fusion.config import RULES, FusionConfig
     from ..fusion.fuser import fuse_recording
@@ -335,7 +364,9 @@ def build_report(recording: Recording, calibration, fused: PoseSequence, *,
         joint = next(n for n in ("HandRight", "HAND_RIGHT", "WristRight", "WRIST_RIGHT",
                                  skeleton.joint_names[-1]) if n in skeleton.joint_names)
     joint = skeleton.joint_names[skeleton.index(joint)]
-    inputs = _Inputs(recording, calibration, fused, config)
+    column = person_column(fused, person)
+    person_id = int(fused.person_ids[column])
+    inputs = _Inputs(recording, calibration, fused, config, column)
     sections = []
     truth_positions = None
     if truth is not None:
@@ -350,12 +381,14 @@ def build_report(recording: Recording, calibration, fused: PoseSequence, *,
                                  "the baselines."))
         index = np.searchsorted(truth.timestamps, inputs.times).clip(0,
                                                                      truth.timestamps.size - 1)
-        truth_positions = truth.positions[index, 0]
+        truth_column = _truth_column(fused, truth, person_id)
+        truth_positions = truth.positions[index, truth_column]
     else:
         sections.append(_section("error-per-joint", "Error of each joint", None,
                                  "Needs ground truth (--truth): the error of each joint."))
     sections.append(_section("trajectory", f"Trajectory of {joint}",
-                             _trajectory_figure(inputs, joint, truth, fused),
+                             _trajectory_figure(inputs, joint, truth, fused,
+                                                _truth_column(fused, truth, person_id)),
                              "x, y and z in metres, world frame (y up), against time."))
     sections.append(_section("labels", "Left/right labels and mirrored cameras",
                              _labels_figure(inputs, truth_positions),
@@ -386,7 +419,7 @@ def build_report(recording: Recording, calibration, fused: PoseSequence, *,
             sections.append(_section(key, what, None,
                                      f"Needs ground truth (--truth): {what.lower()}."))
     sections.append(_section("bones", "Bone lengths over time", _bones_figure(inputs),
-                             "Each limb bone of the first fused person, cm."))
+                             f"Each limb bone of person {person_id}, cm."))
     table = ""
     if rows:
         cells = "".join(f"<tr><td>{html.escape(name)}</td><td>{row.mpjpe_mm:.1f}</td>"
@@ -398,6 +431,7 @@ def build_report(recording: Recording, calibration, fused: PoseSequence, *,
     return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
             f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>"
             f"<h1>{html.escape(title)}</h1><p>{len(recording.camera_names)} cameras ({cameras})"
-            f", {inputs.times.size} ticks, {len(fused.person_ids)} fused people (figures of the "
-            f"first); {'with' if truth is not None else 'without'} ground truth; written "
-            f"{time.strftime('%Y-%m-%d %H:%M')}.</p>{table}{''.join(sections)}</body></html>")
+            f", {inputs.times.size} ticks, {len(fused.person_ids)} fused people (figures of "
+            f"person {person_id}); {'with' if truth is not None else 'without'} ground "
+            f"truth; written {time.strftime('%Y-%m-%d %H:%M')}.</p>{table}"
+            f"{''.join(sections)}</body></html>")
