@@ -25,9 +25,11 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 
 import numpy as np
+from numba import njit
 
 from ..model.frames import FusedChunk
 from ..model.skeletons import SkeletonDefinition
+from .kernel.bones import constrain_bones
 
 __all__ = ["KEEP_BYTES", "RecordingLengths", "hold_to_recording_lengths", "recording_lengths_pass"]
 
@@ -74,28 +76,47 @@ def hold_to_recording_lengths(chunk: FusedChunk, lengths: dict[int, np.ndarray],
     id) with :func:`~.kernel.bones.constrain_bones` and ``constraints``' tolerance, stiffness
     and sweeps. A joint's variance is its spread squared where the chunk carries spreads
     (a well-seen joint moves less), otherwise both ends of a bone move equally."""
-    from .kernel.bones import constrain_bones
-
     positions = chunk.positions.copy()
-    bones = skeleton.bones.astype(np.int64)
-    joints = skeleton.n_joints
-    equal = np.tile(np.eye(6), (joints, 1, 1))
-    covariance = np.zeros((joints, 6, 6))
-    ok = np.isfinite(positions).all(axis=-1)
-    for tick, slot in zip(*np.nonzero(chunk.ids >= 0), strict=True):
-        learned = lengths.get(int(chunk.ids[tick, slot]))
-        if learned is None:
-            continue
-        variances = None if chunk.spreads is None else chunk.spreads[tick, slot] ** 2
-        if variances is not None and np.isfinite(variances[ok[tick, slot]]).all():
-            for axis in range(3):
-                covariance[:, axis, axis] = np.nan_to_num(variances)
-            weights = covariance
-        else:
-            weights = equal
-        constrain_bones(positions[tick, slot], weights, ok[tick, slot], learned, bones,
-                        constraints.tolerance, constraints.stiffness, constraints.sweeps)
+    known = np.array(sorted(lengths), np.int64)
+    if known.size == 0 or positions.size == 0:
+        return FusedChunk(chunk.times, positions, chunk.ids, chunk.spreads)
+    table = np.stack([lengths[int(person)] for person in known])
+    rows = np.searchsorted(known, chunk.ids).clip(0, known.size - 1)
+    rows = np.where((chunk.ids >= 0) & (known[rows] == chunk.ids), rows, -1)
+    spreads = chunk.spreads
+    if spreads is None:
+        spreads = np.full(positions.shape[:3], np.nan)
+    _hold(positions, np.ascontiguousarray(spreads), rows.astype(np.int64), table,
+          skeleton.bones.astype(np.int64), float(constraints.tolerance),
+          float(constraints.stiffness), int(constraints.sweeps))
     return FusedChunk(chunk.times, positions, chunk.ids, chunk.spreads)
+
+
+@njit(cache=True)
+def _hold(positions, spreads, rows, table, bones, tolerance, stiffness, sweeps):
+    """Every tick and slot of ``positions`` ``(K, S, J, 3)`` with a row of ``table``
+    (``rows`` ``(K, S)``, -1 none) constrained to its lengths, in place; the variances are
+    ``spreads`` ``(K, S, J)`` squared when every joint estimated has one, else equal."""
+    joints = positions.shape[2]
+    covariance = np.zeros((joints, 6, 6))
+    ok = np.zeros(joints, np.bool_)
+    for k in range(positions.shape[0]):
+        for s in range(positions.shape[1]):
+            row = rows[k, s]
+            if row < 0:
+                continue
+            weighted = True
+            for j in range(joints):
+                ok[j] = not (np.isnan(positions[k, s, j, 0]) or np.isnan(positions[k, s, j, 1])
+                             or np.isnan(positions[k, s, j, 2]))
+                if ok[j] and np.isnan(spreads[k, s, j]):
+                    weighted = False
+            for j in range(joints):
+                variance = spreads[k, s, j] ** 2 if weighted and ok[j] else 1.0
+                for a in range(3):
+                    covariance[j, a, a] = variance
+            constrain_bones(positions[k, s], covariance, ok, table[row], bones, tolerance,
+                            stiffness, sweeps)
 
 
 def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[FusedChunk]],

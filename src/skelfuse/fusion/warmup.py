@@ -52,7 +52,11 @@ class WarmUp:
 def entry_points(config: FusionConfig) -> tuple:
     """The compiled functions that fusing with ``config`` calls from Python (numba
     dispatchers): those whose cache decides whether a run compiles."""
-    return (kernel.fuse_ticks, glitches.far_joints)
+    from .lengths import _hold
+
+    holds = (_hold,) if config.constraints.enabled and config.constraints.lengths == \
+        "recording" else ()
+    return (kernel.fuse_ticks, glitches.far_joints, *holds)
 
 
 #: The position of ``clouds`` among ``fuse_ticks``' arguments.
@@ -129,6 +133,15 @@ def _fuse_one_tick(config: FusionConfig) -> None:
     body[0, :, 2] = 2.5
     frame = CameraFrame(body, np.full((1, skeleton.n_joints), 2, np.uint8), np.zeros(1, np.int64))
     fuser.step(0.0, {"warm-up": frame})
+    if config.constraints.enabled and config.constraints.lengths == "recording":
+        from ..model.frames import FusedChunk
+        from .lengths import hold_to_recording_lengths
+
+        # offline, the estimates are then held to the whole recording's bone lengths
+        chunk = FusedChunk(np.zeros(1), body[None].copy(), np.zeros((1, 1), np.int64),
+                           np.full((1, 1, skeleton.n_joints), 0.01))
+        hold_to_recording_lengths(chunk, {0: np.full(len(skeleton.bones), 0.1)}, skeleton,
+                                  config.constraints)
 
 
 def warm_up(*configs: FusionConfig, note: AbstractContextManager | None = None) -> WarmUp:
