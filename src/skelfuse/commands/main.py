@@ -150,11 +150,14 @@ def _bones_flag(parser: argparse.ArgumentParser) -> None:
                         "as the recording goes, as live does (running)")
 
 
-def _fuses_as_fuse_does(parser: argparse.ArgumentParser, run: str) -> None:
+def _fuses_as_fuse_does(parser: argparse.ArgumentParser, run: str, *,
+                        whole: bool = True) -> None:
     """The flags of a command that fuses recordings as ``fuse`` does (but for ``--smooth``,
-    which only ``fuse`` offers), and the command to run."""
+    which only ``fuse`` offers; and ``--bones`` only where the whole recording is fused
+    before anything is shown, ``whole``), and the command to run."""
     _fusion_flags(parser)
-    _bones_flag(parser)
+    if whole:
+        _bones_flag(parser)
     _sample_flag(parser)
     _reading(parser)
     parser.set_defaults(run=run, smooth=False)
@@ -357,7 +360,7 @@ def _view_parser(commands) -> None:
                       help="serve on 127.0.0.1:PORT (default 0: any free port)")
     view.add_argument("--duration", type=_finite, metavar="S", help="stop after S seconds")
     _screenshot_flag(view)
-    _fuses_as_fuse_does(view, "view")
+    _fuses_as_fuse_does(view, "view", whole=False)  # fused as it is watched, as live
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -276,7 +276,7 @@ class _no_warnings:
         return self._context.__exit__(*exc)
 
 
-def rts_smooth(out, out_ids, stored, zero_velocity: bool) -> np.ndarray:
+def rts_smooth(out, out_ids, stored, zero_velocity: bool) -> tuple[np.ndarray, np.ndarray]:
     """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time.
 
     ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with ``C = P_f[k] Fᵀ P_p[k+1]⁻¹``, per
