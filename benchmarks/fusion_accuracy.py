@@ -85,7 +85,8 @@ def ratio_on(frames: np.ndarray, fused: PoseSequence, other: PoseSequence,
     return float(a[ok].mean() / b[ok].mean()) if ok.any() else float("nan")
 
 
-def one(clip: str, rig: str, seed: int, rules: bool, sensor: str = "kinect2") -> dict:
+def one(clip: str, rig: str, seed: int, rules: bool, sensor: str = "kinect2",
+        lags: tuple[int, ...] = (1, 3)) -> dict:
     recording = simulate(clip, rig, sensor, seed).recording
     truth = recording.truth
     fused = fuse_recording(recording)
@@ -102,11 +103,14 @@ def one(clip: str, rig: str, seed: int, rules: bool, sensor: str = "kinect2") ->
     same = evaluate(on_frames_of(fused, candidates[best_name]), truth)
     smoothed = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
         filter={"smooth": True})), truth)
-    online = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
-        constraints={"lengths": "running"})), truth)
-    row = {
-        "online_mm": online.mpjpe_mm,
-        "online_jitter": online.jitter_m_s2 / online.jitter_truth_m_s2,
+    row = {}
+    for lag in lags:  # online: bone lengths as they come, each tick reported lag frames late
+        online = evaluate(fuse_recording(recording, config=FusionConfig().with_changes(
+            constraints={"lengths": "running"}, filter={"fixed_lag": lag})), truth)
+        row[f"online_mm {lag}"] = online.mpjpe_mm
+        row[f"online_jitter {lag}"] = online.jitter_m_s2 / online.jitter_truth_m_s2
+        row[f"online_lag {lag}"] = online.lag_ms
+    row |= {
         "smooth_best": smoothed.mpjpe_mm / best.mpjpe_mm,
         "smooth_jitter": smoothed.jitter_m_s2 / smoothed.jitter_truth_m_s2,
         "best": result.mpjpe_mm / best.mpjpe_mm,
@@ -136,11 +140,14 @@ def main() -> None:
     parser.add_argument("--split", choices=("tune", "held-out", "all"), default="held-out")
     parser.add_argument("--rigs", default=",".join(RIGS), help="comma-separated rig names")
     parser.add_argument("--sensor", default="kinect2", help="kinect1, kinect2 or azure")
+    parser.add_argument("--lags", default="1,3",
+                        help="the fixed lags (frames) of the online figures, comma-separated")
     args = parser.parse_args()
     warm = warm_up()  # compiling stays out of the time this reports
     print(f"(kernels {'compiled' if warm.compiled else 'loaded'} in {warm.seconds:.0f} s)")
     started = time.perf_counter()
-    rows = {rig: [one(c, rig, s, True, args.sensor) for c in clips(args.split)
+    lags = tuple(int(lag) for lag in args.lags.split(","))
+    rows = {rig: [one(c, rig, s, True, args.sensor, lags) for c in clips(args.split)
                   for s in range(args.seeds)]
             for rig in args.rigs.split(",")}
     names = [c.split("/")[-1] for c in clips(args.split)]
@@ -167,12 +174,14 @@ def main() -> None:
             if r["jitter"] > 1.5})
         print(f"  {rig:14s}{ratios.min():6.2f} – {ratios.max():5.2f}   "
               f"{', '.join(over) if over else '-'}")
-    print("online (bone lengths learned as they come, as live): fused mm, jitter / truth's "
-          "(median, max)")
-    for rig, items in rows.items():
-        print(f"  {rig:14s}{np.median([r['online_mm'] for r in items]):10.2f}"
-              f"{np.median([r['online_jitter'] for r in items]):10.2f}"
-              f"{np.max([r['online_jitter'] for r in items]):10.2f}")
+    for lag in lags:
+        print(f"online, fixed lag {lag} (bone lengths learned as they come, as live): fused mm, "
+              "jitter / truth's (median, max), lag ms")
+        for rig, items in rows.items():
+            print(f"  {rig:14s}{np.median([r[f'online_mm {lag}'] for r in items]):10.2f}"
+                  f"{np.median([r[f'online_jitter {lag}'] for r in items]):10.2f}"
+                  f"{np.max([r[f'online_jitter {lag}'] for r in items]):10.2f}"
+                  f"{np.median([r[f'online_lag {lag}'] for r in items]):10.2f}")
     print("offline, --smooth (RTS): fused / best camera, jitter / truth's")
     for rig, items in rows.items():
         print(f"  {rig:14s}{np.median([r['smooth_best'] for r in items]):10.2f}"

@@ -112,3 +112,32 @@ def test_walking_away_from_the_only_camera_is_not_left_mirrored():
     fused = fuse_recording(recording)
     result = evaluate(fused, recording.truth)
     assert result.left_right_error_rate < 0.05
+
+
+def test_a_lag_of_three_frames_steadies_a_tracker_that_does_not_smooth():
+    """The Azure Kinect sensor model (frame-to-frame noise the tracker does not smooth) on
+    a random rig of three: reporting each tick three frames late, smoothed backwards over
+    them, cuts the jitter by a fifth or more, with the accuracy within 1.5 mm (over the
+    held-out clips it is as good or better: README) and no more behind the truth."""
+    from skelfuse.evaluation.metrics import evaluate
+    from skelfuse.fusion.config import FusionConfig
+    from skelfuse.fusion.fuser import fuse_recording
+    from skelfuse.sim.simulate import simulate
+
+    recording = simulate("cmu_131_01", "random:1", "azure", 0).recording
+    running = FusionConfig().with_changes(constraints={"lengths": "running"})
+    one, three = (evaluate(fuse_recording(recording, config=running.with_changes(
+        filter={"fixed_lag": lag})), recording.truth) for lag in (1, 3))
+    assert three.jitter_m_s2 < 0.8 * one.jitter_m_s2
+    assert three.mpjpe_mm < one.mpjpe_mm + 1.5
+    assert abs(three.lag_ms) <= abs(one.lag_ms) + 5.0
+
+
+def test_a_lag_of_several_frames_needs_a_filter_to_smooth():
+    from skelfuse.errors import InputError
+    from skelfuse.fusion.config import FusionConfig
+
+    with pytest.raises(InputError, match="fixed_lag above 1"):
+        FusionConfig().with_changes(filter={"kind": "holt", "fixed_lag": 3})
+    with pytest.raises(InputError, match="fixed_lag"):
+        FusionConfig().with_changes(filter={"fixed_lag": 11})

@@ -33,6 +33,10 @@ def thesis90():
     return simulate("cmu_131_01", "thesis-90", "kinect2", 5, people=2).recording
 
 
+def raw_ticks(recording) -> np.ndarray:
+    return frames_from_recording(recording, recording.calibration).tick_times
+
+
 def _stepped(fuser: Fuser, recording) -> tuple[list, object]:
     """Every fused frame a session of steps returns, gathered as ``run`` gathers chunks."""
     raw = frames_from_recording(recording, recording.calibration)
@@ -43,7 +47,9 @@ def _stepped(fuser: Fuser, recording) -> tuple[list, object]:
                                       raw.body_ids[c][k])
                     for c, name in enumerate(raw.cameras)}
         frames.append(fuser.step(time, frameset))
-    frames.append(fuser.flush())
+    while (last := fuser.flush()) is not None:  # the ticks held for the lag
+        frames.append(last)
+    frames.append(None)
     for frame in frames:
         if frame is not None:
             collector.add(FusedChunk(np.array([frame.time]), frame.positions[None],
@@ -51,8 +57,8 @@ def _stepped(fuser: Fuser, recording) -> tuple[list, object]:
     return frames, collector.sequence()
 
 
-@pytest.mark.parametrize("lag", [0, 1])
-@pytest.mark.parametrize("kind", list(FILTERS))
+@pytest.mark.parametrize(("kind", "lag"), [(kind, lag) for kind in FILTERS for lag in (0, 1)]
+                         + [("kalman", 3), ("particle", 3)])
 def test_steps_give_exactly_what_run_gives(thesis90, kind, lag):
     config = FusionConfig().with_changes(**FILTERS[kind]).with_changes(
         filter={"fixed_lag": lag}, constraints=RUNNING)
@@ -61,9 +67,11 @@ def test_steps_give_exactly_what_run_gives(thesis90, kind, lag):
     offline = fuser.run(thesis90)
     fuser.reset()
     frames, online = _stepped(fuser, thesis90)
-    # with the lag the first step has nothing final yet, and flush hands over the last tick
-    assert (frames[0] is None) == bool(lag)
-    assert (frames[-1] is not None) == bool(lag)
+    # with the lag the first steps have nothing final yet, and flush hands over the last
+    assert all(frame is None for frame in frames[:lag])
+    assert frames[lag] is not None
+    held = [frame for frame in frames[len(raw_ticks(thesis90)):] if frame is not None]
+    assert len(held) == lag  # flush hands over every tick held, one per call
     np.testing.assert_array_equal(online.timestamps, offline.timestamps)
     np.testing.assert_array_equal(online.person_ids, offline.person_ids)
     np.testing.assert_array_equal(online.positions, offline.positions)

@@ -92,13 +92,19 @@ class FilterConfig:
     start_velocity_sd: float = 1.0
     #: Frames of latency spent on smoothing: 1 (the default) reports each tick one frame
     #: late, smoothed with the next tick's measurements (a one-step Rauch–Tung–Striebel
-    #: smoother: much less jitter, within one frame of lag); 0 reports the filter at once.
+    #: smoother: much less jitter, within one frame of lag); 0 reports the filter at once;
+    #: 2 to 10 report each tick that many frames late, smoothed backwards over them (less
+    #: jitter still from trackers that do not smooth, such as the Azure Kinect's; the
+    #: Kalman and particle filters; ``skelfuse.fusion.fixed_lag``).
     fixed_lag: int = 1
     #: Offline only: run the Rauch–Tung–Striebel smoother backwards over the filtered states.
     smooth: bool = False
 
     def __post_init__(self) -> None:
         _check(self, "filter")
+        if self.fixed_lag > 1 and self.kind not in ("kalman", "particle"):
+            raise InputError(f"filter.fixed_lag above 1 smooths the Kalman or particle "
+                             f"filter's states; filter.kind {self.kind} has none")
 
 
 @dataclass(frozen=True)
@@ -382,7 +388,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "filter.zero_velocity_noise": (1e-4, 10.0),
     "filter.max_prediction": (0.01, 5.0),
     "filter.max_uncertainty": (0.01, 1.0),
-    "filter.fixed_lag": (0, 1),
+    "filter.fixed_lag": (0, 10),
     "filter.start_velocity_sd": (0.01, 10.0),
     "particles.count": (MIN_PARTICLES, MAX_PARTICLES),
     "particles.ess_threshold": (0.0, 1.0),

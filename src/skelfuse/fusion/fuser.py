@@ -99,6 +99,7 @@ class Fuser:
         """Forget everyone: the next tick starts afresh."""
         self._state = state.allocate(self.config, self.skeleton, len(self.cameras))
         self._online = PostProcess(self.config, self.skeleton, smooth=False)
+        self._flushed: list[FusedFrame] = []  # held ticks flush() has yet to hand over
         self._sync: Synchroniser | None = None
 
     def set_config(self, config: FusionConfig) -> None:
@@ -165,7 +166,7 @@ class Fuser:
         learned as they come (``constraints.lengths = "running"``: online there is no whole
         recording to learn them from first)."""
         raw = frames_from_frameset(time, frameset, self.cameras, self.camera_skeletons)
-        ready = list(self._fuse_block(raw, self._online, store=False))
+        ready = list(self._fuse_block(raw, self._online))
         return _frame(ready[0]) if ready else None
 
     def advance(self, streams: Sequence, ticks: np.ndarray, offsets: Sequence[float],
@@ -177,14 +178,20 @@ class Fuser:
         ticks per call. Returns the chunks now final: with the lag, the tick before the
         first and all but the last."""
         raw = frames_for_ticks(streams, ticks, offsets, tolerances)
-        return list(self._fuse_block(raw, self._online, store=False))
+        return list(self._fuse_block(raw, self._online))
 
-    def _fuse_block(self, raw, post: PostProcess, store: bool) -> Iterator[FusedChunk]:
-        """The stages after sync for a block of framesets, through ``post``."""
+    def _fuse_block(self, raw, post: PostProcess) -> Iterator[FusedChunk]:
+        """The stages after sync for a block of framesets, through ``post`` (one tick per
+        call of the tick loop where ``post`` needs the bone lengths of every tick)."""
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
-        out = self._advance(prepared, store=store)
-        yield from post.push(prepared.tick_times, out.positions, out.person_ids, out.lagged,
-                             out.lagged_ids, _stored(out), out.spreads, out.lagged_spreads)
+        parts = [prepared] if not post.tick_by_tick else [
+            prepared.tick(k) for k in range(prepared.tick_times.shape[0])]
+        for part in parts:
+            out = self._advance(part, store=post.needs_states)
+            learned = self._state.bones.learned if post.tick_by_tick else None
+            yield from post.push(part.tick_times, out.positions, out.person_ids, out.lagged,
+                                 out.lagged_ids, _stored(out), out.spreads,
+                                 out.lagged_spreads, learned)
 
     def listen(self, **options) -> Synchroniser:
         """Start taking camera frames one at a time (:meth:`push`, :meth:`poll`): a
@@ -219,8 +226,9 @@ class Fuser:
         if self._sync is not None:
             frames = self._fuse_due(self._sync.flush())
             self._sync = None
-        last = self.flush()
-        return frames + ([last] if last is not None else [])
+        while (last := self.flush()) is not None:
+            frames.append(last)
+        return frames
 
     def _fuse_due(self, ticks) -> list[FusedFrame]:
         """Step through the synchroniser's ``(time, frameset)`` ticks; the final frames."""
@@ -228,11 +236,13 @@ class Fuser:
                 if (frame := self.step(time, frameset)) is not None]
 
     def flush(self) -> FusedFrame | None:
-        """The tick still held for the fixed lag (unsmoothed: no tick follows it), or None.
-        Call at the end of a live session."""
-        ready = list(self._online.flush())
-        self._online = PostProcess(self.config, self.skeleton, smooth=False)
-        return _frame(ready[0]) if ready else None
+        """A tick still held for the fixed lag (smoothed with the ticks after it, if any),
+        or None when none is left: call it until it returns None at the end of a live
+        session (one tick with the one-frame lag, up to ``fixed_lag`` with a longer one)."""
+        if not self._flushed:
+            self._flushed = [_frame(chunk) for chunk in self._online.flush()]
+            self._online = PostProcess(self.config, self.skeleton, smooth=False)
+        return self._flushed.pop(0) if self._flushed else None
 
     # ----- offline ----------------------------------------------------------------------
     def run(self, recording: Recording | RecordingSource, *, progress=None) -> PoseSequence:
@@ -283,7 +293,7 @@ class Fuser:
         for start in range(0, ticks.size, size):
             part = ticks[start:start + size]
             raw = frames_for_ticks(streams, part, offsets)
-            yield from self._fuse_block(raw, post, store=post.smooth)
+            yield from self._fuse_block(raw, post)
             if progress is not None:
                 progress(start + part.size, ticks.size)
         yield from post.flush()

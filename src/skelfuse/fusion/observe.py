@@ -81,6 +81,13 @@ class Observations:
     sigmas: np.ndarray
     camera_positions: np.ndarray
 
+    def tick(self, k: int) -> Observations:
+        """Tick ``k`` alone (views, one tick long)."""
+        part = slice(k, k + 1)
+        return Observations(self.tick_times[part], self.positions[part], self.states[part],
+                            self.body_ids[part], self.scores[part], self.sigmas[part],
+                            self.camera_positions)
+
 
 def fused_skeleton(skeletons: Sequence[SkeletonDefinition]) -> SkeletonDefinition:
     """The skeleton a rig fuses into: the cameras' own if they share one, else Kinect v2."""

@@ -30,6 +30,7 @@ import numpy as np
 from ..model.frames import FusedChunk, PersonOrder, PoseCollector
 from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
+from .fixed_lag import DeepLag
 from .observe import drop_impossible
 
 __all__ = ["SMOOTH_LOOKAHEAD", "SMOOTH_WINDOW", "FusedChunk", "PersonOrder", "PoseCollector",
@@ -53,16 +54,38 @@ class PostProcess:
         kind = config.filter.kind
         # online (Fuser.step) there is no future to smooth with: smooth=False
         self.smooth = config.filter.smooth and kind == "kalman" and smooth is not False
-        self.lag = bool(config.filter.fixed_lag) and not self.smooth
+        frames = 0 if self.smooth else int(config.filter.fixed_lag)
+        self.lag = frames == 1  # the tick loop's own one-frame lag
+        # a lag of several frames: smoothed here, over the filter's states of those frames
+        self.deep = None if frames < 2 else DeepLag(
+            frames, skeleton, config.constraints, config.observation.body_radius,
+            config.filter.motion == "zero-velocity")
         self.baseline = _PersonSmoother(kind) if kind in ("holt", "one-euro") else None
         self._held: FusedChunk | None = None  # the last tick, waiting for its lagged estimate
         self._window: list = []  # RTS: (chunk, stored) not yet emitted
 
+    @property
+    def needs_states(self) -> bool:
+        """Whether :meth:`push` needs the filter's states of every tick (``stored``): for
+        the RTS smoother and a lag of several frames."""
+        return self.smooth or self.deep is not None
+
+    @property
+    def tick_by_tick(self) -> bool:
+        """Whether the tick loop must run one tick per call (and :meth:`push` be given the
+        lengths learned after each): for a lag of several frames."""
+        return self.deep is not None
+
     def push(self, times, out, out_ids, lagged, lagged_ids, stored, spreads=None,
-             lagged_spreads=None) -> Iterator[FusedChunk]:
+             lagged_spreads=None, learned=None) -> Iterator[FusedChunk]:
         """One chunk of the tick loop's output; yields the chunks now final. ``spreads``
         and ``lagged_spreads`` ``(K, S, J)`` go with ``out`` and ``lagged`` (the smoother's
-        output has none)."""
+        output has none); ``learned`` ``(S, N)`` are the bone lengths after the chunk (for
+        a lag of several frames)."""
+        if self.deep is not None:
+            for chunk in self.deep.push(times, out, out_ids, stored, learned):
+                yield self._finish(chunk)
+            return
         if self.smooth:
             yield from self._smooth(FusedChunk(times, out, out_ids), stored, final=False)
             return
@@ -91,6 +114,9 @@ class PostProcess:
 
     def flush(self) -> Iterator[FusedChunk]:
         """What is still waiting once the last chunk is in."""
+        if self.deep is not None:
+            for chunk in self.deep.flush():
+                yield self._finish(chunk)
         if self.smooth and self._window:
             yield from self._smooth(None, None, final=True)
         if self._held is not None:
@@ -107,6 +133,8 @@ class PostProcess:
                                                           held.ids.copy(),
                                                           _copy(held.spreads))
         twin._window = list(self._window)
+        if self.deep is not None:
+            twin.deep = self.deep.copy()
         if self.baseline is not None:  # its state is replaced at each step, never changed
             twin.baseline = copy.copy(self.baseline)
             twin.baseline.order = copy.deepcopy(self.baseline.order)

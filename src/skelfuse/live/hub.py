@@ -242,7 +242,7 @@ class Hub:
                 time.sleep(POLL)
             if self.sync is not None:
                 self._fuse(self.sync.flush())
-                if (final := self.fuser.flush()) is not None:
+                while (final := self.fuser.flush()) is not None:
                     self._publish(final)
         except BaseException as stopped:
             error = stopped

@@ -92,8 +92,7 @@ def _stepped(data: LiveData, fuser, retuned: bool) -> Iterator[FusedFrame]:
         frame = fuser.step(time, frameset)
         if frame is not None:
             yield frame
-    last = fuser.flush()
-    if last is not None:
+    while (last := fuser.flush()) is not None:
         yield last
 
 
