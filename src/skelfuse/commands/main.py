@@ -116,7 +116,8 @@ def _fusion_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fixed-lag", type=_integer, metavar="FRAMES",
                         help="frames of latency spent on smoothing: 1 (fuse's default) "
                         "smooths each tick with the next one's measurements, 0 (live's "
-                        "default) reports at once")
+                        "default) reports at once, 2 to 10 smooth each tick backwards over "
+                        "that many (steadier with noisy trackers; 3 is a good choice)")
     parser.add_argument("--no-constraints", action="store_true", help="no bone-length constraints")
     parser.add_argument("--no-outliers", action="store_true", help="no innovation gating")
     parser.add_argument("--mirror", action="append", metavar="CAM", default=[],
