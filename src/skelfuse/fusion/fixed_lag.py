@@ -3,11 +3,11 @@
 The tick loop itself reports each tick one frame late, smoothed with the next tick's
 measurements (``filter.fixed_lag = 1``). With ``fixed_lag = N`` of 2 or more, tick k is
 reported once tick k + N is in: the Rauch–Tung–Striebel smoother runs backwards over the
-filter's states of ticks k … k + N (:func:`~skelfuse.fusion.offline.rts_smooth`, the same
-arithmetic as ``--smooth`` offline), and the smoothed tick k is then held to the bone
-lengths the kernel had learned at tick k, as the one-frame lag is. A tracker whose reports
-jitter from frame to frame (the Azure Kinect's does not smooth) then jitters much less,
-for N − 1 more frames of latency.
+filter's states of ticks k … k + N (the arithmetic of ``--smooth``'s
+:func:`~skelfuse.fusion.offline.rts_smooth`, compiled), and the smoothed tick k is then held
+to the bone lengths the kernel had learned at tick k, as the one-frame lag is. A tracker
+whose reports jitter from frame to frame (the Azure Kinect's does not smooth) then jitters
+much less, for N − 1 more frames of latency.
 
 :class:`DeepLag` keeps the last N + 1 ticks' states. The tick loop runs one tick per call
 here (:meth:`~skelfuse.fusion.fuser.Fuser.chunks` too), so the lengths learned at each tick
@@ -26,10 +26,7 @@ from ..model.frames import FusedChunk
 from ..model.skeletons import SkeletonDefinition
 from .observe import drop_impossible
 
-__all__ = ["MAX_LAG", "DeepLag"]
-
-#: The longest fixed lag, frames (a third of a second at 30 Hz).
-MAX_LAG = 10
+__all__ = ["DeepLag"]
 
 
 class DeepLag:

@@ -52,11 +52,13 @@ class WarmUp:
 def entry_points(config: FusionConfig) -> tuple:
     """The compiled functions that fusing with ``config`` calls from Python (numba
     dispatchers): those whose cache decides whether a run compiles."""
+    from .fixed_lag import _smooth_first
     from .lengths import _hold
 
-    holds = (_hold,) if config.constraints.enabled and config.constraints.lengths == \
-        "recording" else ()
-    return (kernel.fuse_ticks, glitches.far_joints, *holds)
+    holds = (_hold,) if config.constraints.enabled and (
+        config.constraints.lengths == "recording" or config.filter.fixed_lag > 1) else ()
+    lags = (_smooth_first,) if config.filter.fixed_lag > 1 else ()
+    return (kernel.fuse_ticks, glitches.far_joints, *holds, *lags)
 
 
 #: The position of ``clouds`` among ``fuse_ticks``' arguments.
@@ -133,6 +135,8 @@ def _fuse_one_tick(config: FusionConfig) -> None:
     body[0, :, 2] = 2.5
     frame = CameraFrame(body, np.full((1, skeleton.n_joints), 2, np.uint8), np.zeros(1, np.int64))
     fuser.step(0.0, {"warm-up": frame})
+    while fuser.flush() is not None:  # a lag of several frames smooths the held ticks
+        pass
     if config.constraints.enabled and config.constraints.lengths == "recording":
         from ..model.frames import FusedChunk
         from .lengths import hold_to_recording_lengths
