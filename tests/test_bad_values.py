@@ -225,6 +225,8 @@ def configurations(draw):
         changes["particles"] = {"count": 64}
     elif kind == "kalman" and draw(st.booleans()):
         changes["filter"]["smooth"] = True
+    if kind == "none" and changes["filter"].get("fixed_lag", 0) > 1:
+        changes["filter"]["fixed_lag"] = 1  # several frames smooth a filter's states: none
     return changes
 
 
