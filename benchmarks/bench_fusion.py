@@ -1,6 +1,6 @@
 """Fusion speed: the online step (ms per tick) and offline frames per second.
 
-Run from the project root:  python benchmarks/bench_fusion.py
+Run from the project root:  python benchmarks/bench_fusion.py [--fixed-lag N]
 
 Online: ``Fuser.step`` on every tick of simulated four- and eight-camera recordings (Kinect v2, 25
 joints), median and 95th percentile. Offline: ``Fuser.run`` over three cameras, frames per
@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 
+from skelfuse.fusion.config import FusionConfig
 from skelfuse.fusion.fuser import Fuser
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
 from skelfuse.fusion.warmup import warm_up
@@ -92,14 +93,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--relative", action="store_true",
                         help="also time the offline run against a fixed compiled loop")
+    parser.add_argument("--fixed-lag", type=int, default=1, metavar="FRAMES",
+                        help="the fixed lag every fuser runs with (default 1)")
     args = parser.parse_args()
+    config = FusionConfig().with_changes(filter={"fixed_lag": args.fixed_lag})
     print(f"skelfuse fusion benchmark — {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}")
-    warm = warm_up()
+    print(f"  fixed lag {args.fixed_lag} frame(s)")
+    warm = warm_up(config)
     print(f"  kernels {'compiled' if warm.compiled else 'loaded from the cache'} in "
           f"{warm.seconds:.2f} s (before any timing)")
     four = simulate("cmu_131_01", "around-4", "kinect2", 0).recording
-    fuser = Fuser(four.camera_names, [s.skeleton for s in four.streams()], four.calibration)
+    fuser = Fuser(four.camera_names, [s.skeleton for s in four.streams()], four.calibration,
+                  config)
     fuser.run(four)  # the first run of a fuser allocates what later runs reuse
 
     times = _step_times(fuser, four)
@@ -107,12 +113,13 @@ def main() -> None:
           f"p95 {np.percentile(times, 95):.3f} ms")
     eight = simulate("cmu_131_01", "ring:8", "kinect2", 0).recording
     times = _step_times(Fuser(eight.camera_names, [s.skeleton for s in eight.streams()],
-                              eight.calibration), eight)
+                              eight.calibration, config), eight)
     print(f"  online step, 8 cameras × 25 joints: median {np.median(times):.3f} ms, "
           f"p95 {np.percentile(times, 95):.3f} ms")
 
     three = _longer(simulate("cmu_131_01", "front-3", "kinect2", 0).recording, 8)
-    fuser = Fuser(three.camera_names, [s.skeleton for s in three.streams()], three.calibration)
+    fuser = Fuser(three.camera_names, [s.skeleton for s in three.streams()], three.calibration,
+                  config)
     best = np.inf
     for _ in range(3):
         fuser.reset()
