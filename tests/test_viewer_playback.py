@@ -46,8 +46,10 @@ def _people(player, index):
     return frame.fused, frame.fused_ids
 
 
-def test_watching_a_recording_gives_the_offline_fusion_tick_for_tick(rig):
-    config = FusionConfig()
+@pytest.mark.parametrize("lag", [1, 3])
+def test_watching_a_recording_gives_the_offline_fusion_tick_for_tick(rig, lag):
+    """Also with a lag of several frames: the last ticks come out of the lag at the end."""
+    config = FusionConfig().with_changes(filter={"fixed_lag": lag})
     player = _player(rig, config)
     offline = _offline(rig, config)
     assert len(player) == offline.timestamps.size
