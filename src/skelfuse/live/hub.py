@@ -168,7 +168,8 @@ class Hub:
         self.ticks = 0
         self.published = 0
         self.latencies: deque[float] = deque(maxlen=100_000)  # s, publication - tick time
-        self.people = 0
+        self.people = 0  # fused people, the median over the last 30 frames published
+        self._counts: deque[int] = deque(maxlen=30)
         self._cpu = (time.process_time(), time.perf_counter())
         self.cpu_share = 0.0
         self._gap = 0.0  # the longest pass of the loop since the last status, seconds
@@ -498,7 +499,10 @@ class Hub:
         self.latencies.append(self.transport.clock() - fused.time)
         self.published += 1
         present = np.isfinite(fused.positions).any(axis=(1, 2))
-        self.people = int(present.sum())
+        # over the last second, so a body that flickers in for a few frames (a camera
+        # joining, the last ticks of a session) is not counted as a person
+        self._counts.append(int(present.sum()))
+        self.people = int(np.median(self._counts))
 
     # ----- status ---------------------------------------------------------------------------
     def snapshot(self, now: float) -> dict:
