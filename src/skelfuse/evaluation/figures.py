@@ -37,9 +37,13 @@ if TYPE_CHECKING:
 __all__ = [
     "ERROR_PER_JOINT_FILE",
     "PALETTE",
+    "error_per_joint_figure",
+    "new_figure",
     "plot_error_per_joint",
     "plot_trajectory",
+    "png_bytes",
     "readable_joint_name",
+    "trajectory_figure",
     "trajectory_file",
     "write_report",
 ]
@@ -84,20 +88,30 @@ def trajectory_file(joint: str) -> str:
     return f"trajectory_{joint}.png"
 
 
-def _new_figure() -> Figure:
+def new_figure(size: tuple[float, float] = FIGURE_SIZE_IN) -> Figure:
+    """A figure of ``size`` inches at :data:`DPI`, constrained layout, on its own canvas."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=FIGURE_SIZE_IN, dpi=DPI, layout="constrained")
+    figure = Figure(figsize=size, dpi=DPI, layout="constrained")
     FigureCanvasAgg(figure)
     return figure
 
 
 def _save(figure: Figure, path: str | PathLike[str]) -> None:
-    """Write ``figure`` as a PNG of exactly 1200 × 700 px, atomically."""
+    """Write ``figure`` as a PNG of exactly its pixel size, atomically."""
     # no bbox_inches="tight": it would change the pixel size; constrained layout fits instead
     with atomic_open(path, "wb") as f:
         figure.savefig(f, format="png", dpi=DPI)
+
+
+def png_bytes(figure: Figure) -> bytes:
+    """``figure`` as PNG bytes, as :func:`_save` would write it."""
+    import io
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI)
+    return buffer.getvalue()
 
 
 def _style(ax) -> None:
@@ -150,7 +164,12 @@ def _bridge_gaps(
 
 
 def plot_error_per_joint(rows: Mapping[str, Evaluation], path: str | PathLike[str]) -> None:
-    """Draw the MPJPE of every joint (mm) as grouped vertical bars and write a PNG.
+    """Draw :func:`error_per_joint_figure` of ``rows`` and write it to ``path``, a PNG."""
+    _save(error_per_joint_figure(rows), path)
+
+
+def error_per_joint_figure(rows: Mapping[str, Evaluation]) -> Figure:
+    """The MPJPE of every joint (mm) as grouped vertical bars.
 
     Parameters
     ----------
@@ -158,8 +177,8 @@ def plot_error_per_joint(rows: Mapping[str, Evaluation], path: str | PathLike[st
         Evaluations by name, in legend order: the estimate first, then the baselines (as
         :func:`skelfuse.evaluation.report.format_table` takes them). All must be of the same
         truth, so share ``joint_names``; a joint a row never estimated (NaN) has no bar there.
-    path:
-        Where to write the 1200 × 700 px PNG; replaced atomically.
+
+    Returns the 1200 × 700 px figure.
 
     Raises
     ------
@@ -178,7 +197,7 @@ def plot_error_per_joint(rows: Mapping[str, Evaluation], path: str | PathLike[st
             )
     values = np.array([rows[n].mpjpe_per_joint_mm for n in names], dtype=np.float64)
 
-    figure = _new_figure()
+    figure = new_figure()
     ax = figure.add_subplot()
     n_rows, n_joints = values.shape
     group = 0.82  # share of a joint's slot the bars fill; the rest separates the joints
@@ -206,7 +225,7 @@ def plot_error_per_joint(rows: Mapping[str, Evaluation], path: str | PathLike[st
     ax.grid(False, axis="x")  # vertical lines would cut through the groups
     ax.set_ylim(bottom=0)
     _legend(ax, n_rows)
-    _save(figure, path)
+    return figure
 
 
 # --------------------------------------------------------------------------------------
@@ -220,7 +239,17 @@ def plot_trajectory(
     path: str | PathLike[str],
     person: int = 0,
 ) -> None:
-    """Draw x, y, z (m, world frame) of one joint against time (s) and write a PNG.
+    """Draw :func:`trajectory_figure` and write it to ``path``, a PNG replaced atomically."""
+    _save(trajectory_figure(truth, estimates, joint, person), path)
+
+
+def trajectory_figure(
+    truth: PoseSequence,
+    estimates: Mapping[str, PoseSequence],
+    joint: str,
+    person: int = 0,
+) -> Figure:
+    """x, y, z (m, world frame) of one joint against time (s): a 1200 × 700 px figure.
 
     Three stacked panels share the time axis, in seconds since the truth's first frame. The
     truth is a thick translucent black line; each estimate a thinner coloured one on top,
@@ -240,8 +269,6 @@ def plot_trajectory(
         rate still draws a line; a longer dropout shows as a break.
     joint:
         Joint name on the truth's skeleton (``"HandRight"``; case and ``_`` do not matter).
-    path:
-        Where to write the 1200 × 700 px PNG; replaced atomically.
     person:
         Index of the person in the truth (into ``truth.person_ids``), not the person id.
 
@@ -267,7 +294,7 @@ def plot_trajectory(
                  else f"{name} (no estimate of this joint)")
         lines.append((label, *_bridge_gaps(times, aligned, max_gap)))
 
-    figure = _new_figure()
+    figure = new_figure()
     axes = figure.subplots(3, 1, sharex=True)
     truth_times, truth_values = _bridge_gaps(times, reference, max_gap)
     for axis, ax in enumerate(axes):
@@ -287,7 +314,7 @@ def plot_trajectory(
         "world frame", fontsize=_TITLE_PT,
     )
     _legend(axes[0], 1 + len(lines))
-    _save(figure, path)
+    return figure
 
 
 # --------------------------------------------------------------------------------------

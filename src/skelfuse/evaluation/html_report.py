@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import time
 from collections.abc import Mapping
 
 import numpy as np
 
+from ..io.source import RecordingSource
 from ..model.recording import PoseSequence, Recording
-from .figures import PALETTE, plot_error_per_joint, plot_trajectory
+from .figures import PALETTE, error_per_joint_figure, new_figure, png_bytes, trajectory_figure
 from .metrics import Evaluation, evaluate
 
 __all__ = ["LONGEST_S", "PARTICLE_COUNTS", "PARTICLE_SECONDS", "build_report", "first_seconds"]
@@ -43,32 +43,6 @@ PARTICLE_SECONDS = 10.0
 WINDOW_S = 1.0
 #: The limb bones drawn over time, by their child joints' groups.
 _LIMB_GROUPS = ("arm", "leg")
-
-
-def _figure(width: float = 12.0, height: float = 5.0):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(width, height), dpi=100)
-    FigureCanvasAgg(figure)
-    return figure
-
-
-def _png(figure) -> bytes:
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png")
-    return buffer.getvalue()
-
-
-def _from_file(draw) -> bytes:
-    """A PNG that one of :mod:`.figures`' writers draws into a file, as bytes."""
-    import tempfile
-    from pathlib import Path
-
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "figure.png"
-        draw(path)
-        return path.read_bytes()
 
 
 def _running_mean(values: np.ndarray, width: int) -> np.ndarray:
@@ -135,7 +109,7 @@ def _mirrored(positions: np.ndarray, reference: np.ndarray, pairs: np.ndarray) -
 
 def _labels_figure(inputs: _Inputs, truth_positions: np.ndarray | None) -> bytes:
     pairs = inputs.skeleton.mirror_pairs
-    figure = _figure(12, 4.5)
+    figure = new_figure((12, 4.5))
     ax = figure.add_subplot(1, 1, 1)
     rows = [(name, _mirrored(inputs.positions[:, c], inputs.fused, pairs))
             for c, name in enumerate(inputs.cameras)]
@@ -153,8 +127,7 @@ def _labels_figure(inputs: _Inputs, truth_positions: np.ndarray | None) -> bytes
     ax.set_xlabel("time (s)")
     ax.set_title("Left and right: red where the labels are swapped (a camera against the "
                  "fused skeleton, the fused against the truth)", fontsize=11)
-    figure.tight_layout()
-    return _png(figure)
+    return png_bytes(figure)
 
 
 def _cameras_figure(inputs: _Inputs) -> bytes:
@@ -168,7 +141,7 @@ def _cameras_figure(inputs: _Inputs) -> bytes:
     reported = np.isfinite(shares).sum(axis=2)
     weight = np.where(reported > 0, np.nansum(shares, axis=2) / np.maximum(reported, 1),
                       np.nan)
-    figure = _figure(12, 6)
+    figure = new_figure((12, 6))
     top, bottom = figure.add_subplot(2, 1, 1), figure.add_subplot(2, 1, 2, sharex=None)
     t = inputs.times - inputs.times[0]
     for c, name in enumerate(inputs.cameras):
@@ -182,8 +155,7 @@ def _cameras_figure(inputs: _Inputs) -> bytes:
     bottom.set_ylabel("weight (%)")
     bottom.set_xlabel("time (s)")
     top.legend(loc="lower right", fontsize=9)
-    figure.tight_layout()
-    return _png(figure)
+    return png_bytes(figure)
 
 
 def _limb_bones(skeleton) -> list[int]:
@@ -195,7 +167,7 @@ def _bones_figure(inputs: _Inputs) -> bytes:
     skeleton = inputs.skeleton
     bones = skeleton.bones[_limb_bones(skeleton)]
     names = skeleton.joint_names
-    figure = _figure(12, 5.5)
+    figure = new_figure((12, 5.5))
     ax = figure.add_subplot(1, 1, 1)
     t = inputs.times - inputs.times[0]
     fused = np.linalg.norm(inputs.fused[:, bones[:, 1]] - inputs.fused[:, bones[:, 0]], axis=-1)
@@ -214,15 +186,13 @@ def _bones_figure(inputs: _Inputs) -> bytes:
     ax.set_title("Limb bone lengths: fused (thick) and as each camera measures them (faint)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncols=5,
               frameon=False)
-    figure.tight_layout()
-    return _png(figure)
+    return png_bytes(figure)
 
 
-def _truth_column(fused: PoseSequence, truth: PoseSequence | None, person_id: int) -> int:
-    """The truth's person (column) matched to fused person ``person_id`` (0 unmatched)."""
-    if truth is None:
-        return 0
-    for truth_id, estimate_id in evaluate(fused, truth).person_matches:
+def _truth_column(judged: Evaluation, truth: PoseSequence, person_id: int) -> int:
+    """The truth's person (column) that the evaluation ``judged`` of the fusion matched to
+    fused person ``person_id`` (0 where it matched none)."""
+    for truth_id, estimate_id in judged.person_matches:
         if estimate_id == person_id:
             return int(np.flatnonzero(truth.person_ids == truth_id)[0])
     return 0
@@ -231,10 +201,9 @@ def _truth_column(fused: PoseSequence, truth: PoseSequence | None, person_id: in
 def _trajectory_figure(inputs: _Inputs, joint: str, truth: PoseSequence | None,
                        fused: PoseSequence, truth_column: int) -> bytes:
     if truth is not None:
-        return _from_file(lambda path: plot_trajectory(truth, {"skelfuse": fused}, joint, path,
-                                                       person=truth_column))
+        return png_bytes(trajectory_figure(truth, {"skelfuse": fused}, joint, truth_column))
     j = inputs.skeleton.index(joint)
-    figure = _figure(12, 7)
+    figure = new_figure((12, 7))
     t = inputs.times - inputs.times[0]
     axes = [figure.add_subplot(3, 1, a + 1) for a in range(3)]
     for a, ax in enumerate(axes):
@@ -246,12 +215,11 @@ def _trajectory_figure(inputs: _Inputs, joint: str, truth: PoseSequence | None,
     axes[0].set_title(f"{inputs.skeleton.joint_names[j]}: fused and each camera (world frame)")
     axes[0].legend(loc="upper right", fontsize=9)
     axes[-1].set_xlabel("time (s)")
-    figure.tight_layout()
-    return _png(figure)
+    return png_bytes(figure)
 
 
 def _bars(values: Mapping[str, float], title: str, ylabel: str) -> bytes:
-    figure = _figure(12, 4.5)
+    figure = new_figure((12, 4.5))
     ax = figure.add_subplot(1, 1, 1)
     names = list(values)
     ax.bar(range(len(names)), [values[n] for n in names],
@@ -261,33 +229,26 @@ def _bars(values: Mapping[str, float], title: str, ylabel: str) -> bytes:
         ax.annotate(f"{values[name]:.1f}", (k, values[name]), ha="center", va="bottom")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    figure.tight_layout()
-    return _png(figure)
+    return png_bytes(figure)
 
 
-def first_seconds(recording: Recording, calibration, seconds: float) -> Recording:
-    """The first ``seconds`` of ``recording`` on the world clock (every camera cut there)."""
-    from dataclasses import replace
-
-    starts = [s.timestamps[0] + calibration.camera(s.name).time_offset
-              for s in recording.streams() if s.n_frames]
-    end = min(starts) + seconds
-    cameras = {}
-    for name, stream in recording.cameras.items():
-        keep = stream.timestamps + calibration.camera(name).time_offset < end
-        cameras[name] = replace(stream, timestamps=stream.timestamps[keep],
-                                positions=stream.positions[keep], states=stream.states[keep],
-                                body_ids=stream.body_ids[keep],
-                                orientations=None if stream.orientations is None
-                                else stream.orientations[keep])
-    return Recording(cameras, calibration, recording.truth, dict(recording.metadata))
+def first_seconds(source: RecordingSource, calibration, seconds: float) -> Recording:
+    """The first ``seconds`` of ``source`` on the world clock, in memory: each camera's
+    frames up to then (read from disk only so far, for a source that reads on demand)."""
+    offsets = {s.name: calibration.camera(s.name).time_offset for s in source.streams()}
+    end = min(s.timestamps[0] + offsets[s.name] for s in source.streams() if s.n_frames)
+    end += seconds
+    cameras = {name: stream.between(-np.inf, end - offsets[name])
+               for name, stream in source.cameras.items()}
+    return Recording(cameras, calibration, source.truth, dict(source.metadata))
 
 
 def _particles_figure(recording: Recording, calibration, truth: PoseSequence, config,
                       progress) -> bytes:
     from ..fusion.fuser import fuse_recording
 
-    short = first_seconds(recording, calibration, PARTICLE_SECONDS)
+    short = first_seconds(RecordingSource.from_recording(recording), calibration,
+                          PARTICLE_SECONDS)
     errors = []
     for count in PARTICLE_COUNTS:
         progress(f"particle filter, {count:,} particles per joint")
@@ -295,7 +256,7 @@ def _particles_figure(recording: Recording, calibration, truth: PoseSequence, co
                                        particles={"count": count})
         errors.append(evaluate(fuse_recording(short, calibration, particle), truth).mpjpe_mm)
     kalman = evaluate(fuse_recording(short, calibration, config), truth).mpjpe_mm
-    figure = _figure(12, 4.5)
+    figure = new_figure((12, 4.5))
     ax = figure.add_subplot(1, 1, 1)
     ax.plot(PARTICLE_COUNTS, errors, "o-", color=PALETTE[0], label="particle filter")
     ax.axhline(kalman, color=PALETTE[1], linestyle="--", label="Kalman filter")
@@ -304,8 +265,7 @@ def _particles_figure(recording: Recording, calibration, truth: PoseSequence, co
     ax.set_ylabel("MPJPE (mm)")
     ax.set_title("Error against the number of particles (the thesis's figure 4.8)")
     ax.legend()
-    figure.tight_layout()
-    return _png(figure)
+    return png_bytes(figure)
 
 
 def _section(key: str, title: str, png: bytes | None, caption: str) -> str:
@@ -368,7 +328,7 @@ def build_report(recording: Recording, calibration, fused: PoseSequence, *,
     person_id = int(fused.person_ids[column])
     inputs = _Inputs(recording, calibration, fused, config, column)
     sections = []
-    truth_positions = None
+    truth_positions, truth_column = None, 0
     if truth is not None:
         if rows is None:
             progress("judging the fusion and the baselines against the truth")
@@ -376,19 +336,18 @@ def build_report(recording: Recording, calibration, fused: PoseSequence, *,
             rows.update({name: evaluate(seq, truth) for name, seq in
                          baselines(recording).items()})
         sections.append(_section("error-per-joint", "Error of each joint",
-                                 _from_file(lambda p: plot_error_per_joint(rows, p)),
+                                 png_bytes(error_per_joint_figure(rows)),
                                  "MPJPE of every joint, mm, for the fusion, each camera and "
                                  "the baselines."))
         index = np.searchsorted(truth.timestamps, inputs.times).clip(0,
                                                                      truth.timestamps.size - 1)
-        truth_column = _truth_column(fused, truth, person_id)
+        truth_column = _truth_column(next(iter(rows.values())), truth, person_id)
         truth_positions = truth.positions[index, truth_column]
     else:
         sections.append(_section("error-per-joint", "Error of each joint", None,
                                  "Needs ground truth (--truth): the error of each joint."))
     sections.append(_section("trajectory", f"Trajectory of {joint}",
-                             _trajectory_figure(inputs, joint, truth, fused,
-                                                _truth_column(fused, truth, person_id)),
+                             _trajectory_figure(inputs, joint, truth, fused, truth_column),
                              "x, y and z in metres, world frame (y up), against time."))
     sections.append(_section("labels", "Left/right labels and mirrored cameras",
                              _labels_figure(inputs, truth_positions),
