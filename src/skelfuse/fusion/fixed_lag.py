@@ -3,11 +3,11 @@
 The tick loop itself reports each tick one frame late, smoothed with the next tick's
 measurements (``filter.fixed_lag = 1``). With ``fixed_lag = N`` of 2 or more, tick k is
 reported once tick k + N is in: the Rauch–Tung–Striebel smoother runs backwards over the
-filter's states of ticks k … k + N (the arithmetic of ``--smooth``'s
-:func:`~skelfuse.fusion.offline.rts_smooth`, compiled), and the smoothed tick k is then held
-to the bone lengths the kernel had learned at tick k, as the one-frame lag is. A tracker
-whose reports jitter from frame to frame (the Azure Kinect's does not smooth) then jitters
-much less, for N − 1 more frames of latency.
+filter's states of ticks k … k + N (:func:`~skelfuse.fusion.offline.rts_pass`, the pass
+``--smooth`` runs), and the smoothed tick k is then held to the bone lengths the kernel had
+learned at tick k, as the one-frame lag is. A tracker whose reports jitter from frame to
+frame (the Azure Kinect's does not smooth) then jitters much less, for N − 1 more frames
+of latency.
 
 :class:`DeepLag` keeps the last N + 1 ticks' states. The tick loop runs one tick per call
 here (:meth:`~skelfuse.fusion.fuser.Fuser.chunks` too), so the lengths learned at each tick
@@ -20,7 +20,6 @@ from collections import deque
 from collections.abc import Iterator
 
 import numpy as np
-from numba import njit
 
 from ..model.frames import FusedChunk
 from ..model.skeletons import SkeletonDefinition
@@ -69,6 +68,7 @@ class DeepLag:
     def _emit(self) -> FusedChunk:
         """The oldest tick held, smoothed with every tick after it, and let go."""
         from .lengths import hold_to_recording_lengths
+        from .offline import rts_pass
 
         window = list(self._recent)
         time, positions, ids, _, learned = window[0]
@@ -81,14 +81,14 @@ class DeepLag:
         window_ids = np.stack([w[2][used] for w in window])
         states = [np.ascontiguousarray(np.stack([w[3][key][used] for w in window]))
                   for key in ("xs_f", "ps_f", "xs_p", "ps_p", "dts")]
-        smoothed = np.empty((used.size, positions.shape[1], 3))
-        spreads = np.empty((used.size, positions.shape[1]))
-        _smooth_first(*states, window_ids, ok, self.zero_velocity, smoothed, spreads)
+        smoothed = np.empty((len(window), used.size, positions.shape[1], 3))
+        spreads = np.empty(smoothed.shape[:3])
+        rts_pass(*states, window_ids, ok, self.zero_velocity, smoothed, spreads)
         result = np.full_like(positions, np.nan)
-        result[used] = np.where(ok[0][..., None], smoothed, np.nan)
+        result[used] = np.where(ok[0][..., None], smoothed[0], np.nan)
         drop_impossible(result[None], self.body_radius, self.skeleton)
         spread = np.full(positions.shape[:2], np.nan)
-        spread[used] = spreads
+        spread[used] = spreads[0]
         spread[~np.isfinite(result[..., 0])] = np.nan
         chunk = FusedChunk(np.array([time]), result[None], ids[None].copy(), spread[None])
         if learned is not None and self.constraints.enabled and used.size:
@@ -97,44 +97,3 @@ class DeepLag:
         self._recent.popleft()
         return chunk
 
-
-@njit(cache=True)
-def _smooth_first(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spreads):
-    """The Rauch–Tung–Striebel smoother backwards over a window of ``W`` ticks, for its
-    first tick: ``positions`` ``(S, J, 3)`` and ``spreads`` ``(S, J)`` (RMS per-axis σ).
-
-    ``xs_f`` ``(W, S, J, 6)``, ``ps_f`` ``(W, S, J, 6, 6)`` are the filtered states,
-    ``xs_p``, ``ps_p`` the predicted ones, ``dts`` ``(W, S)`` the time from the tick before,
-    ``ids`` ``(W, S)`` who holds each slot and ``ok`` ``(W, S, J)`` which joints are
-    estimated; a step runs where the same person holds the slot at both ticks and the joint
-    is estimated at both, ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with
-    ``C = P_f[k] Fᵀ P_p[k+1]⁻¹`` (as :func:`~skelfuse.fusion.offline.rts_smooth`). A jump
-    (a joint restarted, labels swapped) is smoothed back over the window too, as offline:
-    the ticks before it move towards where the joint turned out to be."""
-    window = xs_f.shape[0]
-    f = np.eye(6)
-    for s in range(xs_f.shape[1]):
-        for j in range(xs_f.shape[2]):
-            x = xs_f[window - 1, s, j].copy()
-            p = ps_f[window - 1, s, j].copy()
-            for k in range(window - 2, -1, -1):
-                if not (ids[k, s] == ids[k + 1, s] and ids[k, s] >= 0 and ok[k, s, j]
-                        and ok[k + 1, s, j]):
-                    x = xs_f[k, s, j].copy()
-                    p = ps_f[k, s, j].copy()
-                    continue
-                for a in range(3):
-                    f[a, 3 + a] = 0.0 if zero_velocity else dts[k + 1, s]
-                    if zero_velocity:
-                        f[3 + a, 3 + a] = 0.0
-                predicted = ps_p[k + 1, s, j]
-                if abs(np.linalg.det(predicted)) < 1e-300:
-                    x = xs_f[k, s, j].copy()
-                    p = ps_f[k, s, j].copy()
-                    continue
-                gain = ps_f[k, s, j] @ f.T @ np.linalg.inv(predicted)
-                x = xs_f[k, s, j] + gain @ (x - xs_p[k + 1, s, j])
-                p = ps_f[k, s, j] + gain @ (p - predicted) @ gain.T
-            for a in range(3):
-                positions[s, j, a] = x[a]
-            spreads[s, j] = np.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0) / 3.0)

@@ -142,14 +142,9 @@ def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[Fused
     for chunk in fuse_pass(counted(0)):
         learned.see(kernel_state())
         if keep:  # (a copy: a one-tick block's output buffers are reused)
-            kept.append(FusedChunk(chunk.times.copy(), chunk.positions.copy(),
-                                   chunk.ids.copy(), _copy(chunk.spreads)))
+            kept.append(chunk.copy())
     learned.see(kernel_state())
     lengths = learned.lengths()
     second = kept if keep else fuse_pass(counted(ticks))
     for chunk in second:
         yield hold_to_recording_lengths(chunk, lengths, skeleton, constraints)
-
-
-def _copy(values: np.ndarray | None) -> np.ndarray | None:
-    return None if values is None else values.copy()

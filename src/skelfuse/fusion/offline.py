@@ -26,11 +26,13 @@ import copy
 from collections.abc import Iterator
 
 import numpy as np
+from numba import njit
 
 from ..model.frames import FusedChunk, PersonOrder, PoseCollector
 from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
 from .fixed_lag import DeepLag
+from .lengths import hold_to_recording_lengths
 from .observe import drop_impossible
 
 __all__ = ["SMOOTH_LOOKAHEAD", "SMOOTH_WINDOW", "FusedChunk", "PersonOrder", "PoseCollector",
@@ -106,8 +108,8 @@ class PostProcess:
                 held.spreads[0][keep] = lagged_spreads[0][keep]
             yield self._finish(held)
         # (copies: online, the loop's output buffers are reused by the next step)
-        self._held = FusedChunk(times[-1:].copy(), out[-1:].copy(), out_ids[-1:].copy(),
-                                None if spreads is None else spreads[-1:].copy())
+        self._held = FusedChunk(times[-1:], out[-1:], out_ids[-1:],
+                                None if spreads is None else spreads[-1:]).copy()
         if len(current) > 1:
             yield self._finish(FusedChunk(times[:-1], positions[:-1], out_ids[:-1],
                                           None if spread is None else spread[:-1]))
@@ -128,10 +130,7 @@ class PostProcess:
         included), to go back to later."""
         twin = copy.copy(self)
         held = self._held
-        twin._held = None if held is None else FusedChunk(held.times.copy(),
-                                                          held.positions.copy(),
-                                                          held.ids.copy(),
-                                                          _copy(held.spreads))
+        twin._held = None if held is None else held.copy()
         twin._window = list(self._window)
         if self.deep is not None:
             twin.deep = self.deep.copy()
@@ -206,10 +205,6 @@ def _with_lag(now: np.ndarray, lagged: np.ndarray, same: np.ndarray) -> np.ndarr
     return out
 
 
-def _copy(values: np.ndarray | None) -> np.ndarray | None:
-    return None if values is None else values.copy()
-
-
 class _PersonSmoother:
     """A baseline smoother (Holt, One Euro) over every person seen so far, each person's
     joints stepped every tick from the person's first tick (NaN while absent), as
@@ -269,27 +264,19 @@ def constrain_sequence(positions: np.ndarray, ids: np.ndarray, skeleton: Skeleto
                        constraints) -> np.ndarray:
     """Bone constraints on smoothed estimates ``(K, S, J, 3)`` in slots holding person
     ``ids`` ``(K, S)``: each person's bone lengths are the median over these ticks, and every
-    frame goes through the kernel's own correction
-    (:func:`~skelfuse.fusion.bones.constrain_bones`) with both ends of a bone weighted
-    equally."""
-    from .kernel.bones import constrain_bones
-
-    out = positions.copy()
+    frame is held to them as to a whole recording's
+    (:func:`~skelfuse.fusion.lengths.hold_to_recording_lengths`, both ends of a bone weighted
+    equally)."""
     bones = skeleton.bones.astype(np.int64)
-    # a C-ordered writable array like the tick loop's: a read-only broadcast view would make
-    # numba compile (and cache) a second specialization of constrain_bones
-    equal = np.tile(np.eye(6), (skeleton.n_joints, 1, 1))
-    ok = np.isfinite(out).all(axis=-1)
+    learned = {}
     for person in np.unique(ids[ids >= 0]):
         k, s = np.nonzero(ids == person)
-        lengths = np.linalg.norm(out[k, s][:, bones[:, 1]] - out[k, s][:, bones[:, 0]],
-                                 axis=-1)
+        lengths = np.linalg.norm(positions[k, s][:, bones[:, 1]]
+                                 - positions[k, s][:, bones[:, 0]], axis=-1)
         with np.errstate(all="ignore"), _no_warnings():
-            learned = np.nan_to_num(np.nanmedian(lengths, axis=0))  # 0: not learned
-        for tick, slot in zip(k.tolist(), s.tolist(), strict=True):
-            constrain_bones(out[tick, slot], equal, ok[tick, slot], learned, bones,
-                            constraints.tolerance, constraints.stiffness, constraints.sweeps)
-    return out
+            learned[int(person)] = np.nan_to_num(np.nanmedian(lengths, axis=0))  # 0: not learned
+    chunk = FusedChunk(np.zeros(len(positions)), positions, ids)
+    return hold_to_recording_lengths(chunk, learned, skeleton, constraints).positions
 
 
 class _no_warnings:
@@ -305,39 +292,68 @@ class _no_warnings:
 
 
 def rts_smooth(out, out_ids, stored, zero_velocity: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time.
+    """Rauch–Tung–Striebel smoothing of the filtered states, backwards in time
+    (:func:`rts_pass`).
 
-    ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with ``C = P_f[k] Fᵀ P_p[k+1]⁻¹``, per
-    joint, where the same person holds the slot in both ticks and the joint is estimated.
     ``out`` ``(K, S, J, 3)`` metres, ``out_ids`` ``(K, S)``; ``stored`` the filter's states
     (``xs_f``, ``ps_f``, ``xs_p``, ``ps_p``, ``dts``) of the same ticks. The last tick is
     taken as final (the smoother starts from it). Returns the smoothed positions and each
     joint's spread ``(K, S, J)`` metres (the RMS per-axis standard deviation of the
     smoothed position), as the tick loop emits them.
     """
-    xs_f, ps_f, xs_p, ps_p, dts = (stored[k] for k in ("xs_f", "ps_f", "xs_p", "ps_p", "dts"))
-    ticks = out.shape[0]
-    smoothed = xs_f.copy()
-    p_s = ps_f.copy()
-    eye = np.eye(6)
-    for k in range(ticks - 2, -1, -1):
-        same = (out_ids[k] == out_ids[k + 1]) & (out_ids[k] >= 0)
-        valid = same[:, None] & np.isfinite(out[k, :, :, 0]) & np.isfinite(out[k + 1, :, :, 0])
-        if not valid.any():
-            continue
-        dt = dts[k + 1][:, None, None, None]
-        f = np.broadcast_to(eye, (*valid.shape, 6, 6)).copy()
-        if zero_velocity:
-            f[..., 3:, 3:] = 0.0
-        else:
-            f[..., 0, 3] = f[..., 1, 4] = f[..., 2, 5] = dt[..., 0, 0]
-        gain = ps_f[k] @ np.swapaxes(f, -1, -2) @ np.linalg.pinv(ps_p[k + 1])
-        new_x = xs_f[k] + (gain @ (smoothed[k + 1] - xs_p[k + 1])[..., None])[..., 0]
-        new_p = ps_f[k] + gain @ (p_s[k + 1] - ps_p[k + 1]) @ np.swapaxes(gain, -1, -2)
-        smoothed[k] = np.where(valid[..., None], new_x, smoothed[k])
-        p_s[k] = np.where(valid[..., None, None], new_p, p_s[k])
+    states = [np.ascontiguousarray(stored[key], dtype=np.float64)
+              for key in ("xs_f", "ps_f", "xs_p", "ps_p", "dts")]
+    ok = np.isfinite(out[..., 0])
+    positions = np.empty(out.shape)
+    spreads = np.empty(out.shape[:3])
+    rts_pass(*states, np.ascontiguousarray(out_ids, dtype=np.int64), ok, zero_velocity,
+             positions, spreads)
     result = out.copy()
-    finite = np.isfinite(out[..., 0])
-    result[finite] = smoothed[..., :3][finite]
-    variance = np.trace(p_s[..., :3, :3], axis1=-2, axis2=-1) / 3.0
-    return result, np.sqrt(np.maximum(variance, 0.0))
+    result[ok] = positions[ok]
+    return result, spreads
+
+
+@njit(cache=True)
+def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spreads):
+    """The Rauch–Tung–Striebel smoother backwards over ``W`` ticks, into ``positions``
+    ``(W, S, J, 3)`` and ``spreads`` ``(W, S, J)`` (the RMS per-axis σ of each smoothed
+    position).
+
+    ``xs_f`` ``(W, S, J, 6)``, ``ps_f`` ``(W, S, J, 6, 6)`` are the filtered states,
+    ``xs_p``, ``ps_p`` the predicted ones, ``dts`` ``(W, S)`` the time from the tick before,
+    ``ids`` ``(W, S)`` who holds each slot and ``ok`` ``(W, S, J)`` which joints are
+    estimated. A step, ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with
+    ``C = P_f[k] Fᵀ P_p[k+1]⁻¹`` and ``P_s[k] = P_f[k] + C (P_s[k+1] - P_p[k+1]) Cᵀ``, runs
+    where the same person holds the slot at both ticks and the joint is estimated at both;
+    elsewhere the tick's filtered state stands. The last tick is its filtered state."""
+    window = xs_f.shape[0]
+    f = np.eye(6)
+    if zero_velocity:
+        for a in range(3, 6):
+            f[a, a] = 0.0
+    for s in range(xs_f.shape[1]):
+        for j in range(xs_f.shape[2]):
+            x = xs_f[window - 1, s, j].copy()
+            p = ps_f[window - 1, s, j].copy()
+            _put(positions[window - 1, s, j], spreads[window - 1, s], j, x, p)
+            for k in range(window - 2, -1, -1):
+                predicted = ps_p[k + 1, s, j]
+                if not (ids[k, s] == ids[k + 1, s] and ids[k, s] >= 0 and ok[k, s, j]
+                        and ok[k + 1, s, j]) or abs(np.linalg.det(predicted)) < 1e-300:
+                    x = xs_f[k, s, j].copy()
+                    p = ps_f[k, s, j].copy()
+                else:
+                    if not zero_velocity:
+                        for a in range(3):
+                            f[a, 3 + a] = dts[k + 1, s]
+                    gain = ps_f[k, s, j] @ f.T @ np.linalg.inv(predicted)
+                    x = xs_f[k, s, j] + gain @ (x - xs_p[k + 1, s, j])
+                    p = ps_f[k, s, j] + gain @ (p - predicted) @ gain.T
+                _put(positions[k, s, j], spreads[k, s], j, x, p)
+
+
+@njit(cache=True)
+def _put(position, spreads, j, x, p):
+    for a in range(3):
+        position[a] = x[a]
+    spreads[j] = np.sqrt(max(p[0, 0] + p[1, 1] + p[2, 2], 0.0) / 3.0)

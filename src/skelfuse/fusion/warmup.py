@@ -24,6 +24,7 @@ import numpy as np
 
 from ..model.calibration import Calibration, CameraCalibration
 from ..model.frames import CameraFrame
+from ..model.recording import CameraStream, Recording
 from ..model.skeletons import get_skeleton
 from .config import FusionConfig
 from .fuser import Fuser
@@ -52,13 +53,13 @@ class WarmUp:
 def entry_points(config: FusionConfig) -> tuple:
     """The compiled functions that fusing with ``config`` calls from Python (numba
     dispatchers): those whose cache decides whether a run compiles."""
-    from .fixed_lag import _smooth_first
     from .lengths import _hold
+    from .offline import rts_pass
 
     holds = (_hold,) if config.constraints.enabled and (
         config.constraints.lengths == "recording" or config.filter.fixed_lag > 1) else ()
-    lags = (_smooth_first,) if config.filter.fixed_lag > 1 else ()
-    return (kernel.fuse_ticks, glitches.far_joints, *holds, *lags)
+    smooths = (rts_pass,) if config.filter.fixed_lag > 1 or config.filter.smooth else ()
+    return (kernel.fuse_ticks, glitches.far_joints, *holds, *smooths)
 
 
 #: The position of ``clouds`` among ``fuse_ticks``' arguments.
@@ -125,7 +126,9 @@ def _misses(configs) -> int:
 
 def _fuse_one_tick(config: FusionConfig) -> None:
     """Fuse one tick of a made-up body seen by one camera with ``config``'s kernels (its
-    particle count capped: compiling does not depend on it, the allocation does)."""
+    particle count capped: compiling does not depend on it, the allocation does): online,
+    and as a recording of one frame, so what offline adds after the tick loop (the whole
+    recording's bone lengths, a smoother) compiles too."""
     small = config.with_changes(particles={"count": min(config.particles.count, 64)})
     skeleton = get_skeleton("kinect2")
     fuser = Fuser(["warm-up"], [skeleton], Calibration({"warm-up": CameraCalibration(np.eye(4))}),
@@ -135,17 +138,9 @@ def _fuse_one_tick(config: FusionConfig) -> None:
     body[0, :, 2] = 2.5
     frame = CameraFrame(body, np.full((1, skeleton.n_joints), 2, np.uint8), np.zeros(1, np.int64))
     fuser.step(0.0, {"warm-up": frame})
-    while fuser.flush() is not None:  # a lag of several frames smooths the held ticks
-        pass
-    if config.constraints.enabled and config.constraints.lengths == "recording":
-        from ..model.frames import FusedChunk
-        from .lengths import hold_to_recording_lengths
-
-        # offline, the estimates are then held to the whole recording's bone lengths
-        chunk = FusedChunk(np.zeros(1), body[None].copy(), np.zeros((1, 1), np.int64),
-                           np.full((1, 1, skeleton.n_joints), 0.01))
-        hold_to_recording_lengths(chunk, {0: np.full(len(skeleton.bones), 0.1)}, skeleton,
-                                  config.constraints)
+    stream = CameraStream("warm-up", skeleton, np.zeros(1), body[None], frame.states[None],
+                          frame.body_ids[None])
+    fuser.run(Recording({"warm-up": stream}, fuser.calibration))
 
 
 def warm_up(*configs: FusionConfig, note: AbstractContextManager | None = None) -> WarmUp:

@@ -89,6 +89,11 @@ class FusedChunk:
     def __len__(self) -> int:
         return int(self.times.shape[0])
 
+    def copy(self) -> FusedChunk:
+        """An independent copy (every array copied)."""
+        return FusedChunk(self.times.copy(), self.positions.copy(), self.ids.copy(),
+                          None if self.spreads is None else self.spreads.copy())
+
 
 class PersonOrder:
     """Each person's rank in order of first appearance (ticks in order, slots in order
