@@ -60,6 +60,39 @@ def shared_data() -> Path:
     return shared()
 
 
+def azure_pair(session: str):
+    """The two real Azure Kinects of ``../shared/data/azure_kinect_dual`` in set
+    ``session`` ("01", "02"), as one recording (skipped where the data is absent)."""
+    from skelfuse.io import read_recording
+
+    data = shared("azure_kinect_dual")
+    return read_recording([f"master={data / f'{session}_master' / 'positions_3d.csv'}",
+                           f"sub={data / f'{session}_sub' / 'positions_3d.csv'}"])
+
+
+def cameras_in_world(recording, calibration) -> list[np.ndarray]:
+    """Each camera's first body ``(T, J, 3)`` in the world frame, NaN where not tracked."""
+    cameras = []
+    for name, stream in recording.cameras.items():
+        world = calibration.camera(name).to_world(stream.positions[:, 0])
+        world[stream.states[:, 0] == 0] = np.nan
+        cameras.append(world)
+    return cameras
+
+
+def limb_lengths(positions: np.ndarray, skeleton) -> np.ndarray:
+    """``(T, B)`` metres: each limb bone's length per frame (NaN where an end is absent)."""
+    limbs = [k for k, (_, child) in enumerate(skeleton.bones)
+             if skeleton.groups[child] in ("arm", "leg", "hand", "foot")]
+    bones = skeleton.bones[limbs]
+    return np.linalg.norm(positions[:, bones[:, 1]] - positions[:, bones[:, 0]], axis=-1)
+
+
+def limb_spread(positions: np.ndarray, skeleton) -> float:
+    """The median over limb bones of each bone's length standard deviation, metres."""
+    return float(np.nanmedian(np.nanstd(limb_lengths(positions, skeleton), axis=0)))
+
+
 # ----- the fusion kernels, compiled once per session --------------------------------------
 #
 # One child process compiles the Kalman and particle kernels into numba's on-disk cache

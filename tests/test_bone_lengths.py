@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import shared
+from conftest import azure_pair, cameras_in_world, limb_lengths, limb_spread
 from skelfuse.calibrate import kabsch_calibration
 from skelfuse.commands.main import main
 from skelfuse.evaluation.baselines import naive_average
@@ -19,31 +19,14 @@ from skelfuse.fusion import lengths
 from skelfuse.fusion.config import FusionConfig
 from skelfuse.fusion.fuser import Fuser, fuse_recording
 from skelfuse.fusion.observe import frames_from_recording, observations
-from skelfuse.io import read_recording
 from skelfuse.sim.simulate import simulate
 
 RUNNING = FusionConfig().with_changes(constraints={"lengths": "running"})
 
 
-def _limb_lengths(positions: np.ndarray, skeleton) -> np.ndarray:
-    """``(T, B)`` metres: each limb bone's length per frame (NaN where an end is absent)."""
-    limbs = [k for k, (_, child) in enumerate(skeleton.bones)
-             if skeleton.groups[child] in ("arm", "leg", "hand", "foot")]
-    bones = skeleton.bones[limbs]
-    return np.linalg.norm(positions[:, bones[:, 1]] - positions[:, bones[:, 0]], axis=-1)
-
-
-def _spread_mm(positions: np.ndarray, skeleton) -> float:
-    """The median over limb bones of each bone's length standard deviation, mm."""
-    return float(1000 * np.nanmedian(np.nanstd(_limb_lengths(positions, skeleton), axis=0)))
-
-
 @pytest.fixture(scope="module", params=["01", "02"])
 def azure_set(request):
-    data = shared("azure_kinect_dual")
-    recording = read_recording(
-        [f"master={data / f'{request.param}_master' / 'positions_3d.csv'}",
-         f"sub={data / f'{request.param}_sub' / 'positions_3d.csv'}"])
+    recording = azure_pair(request.param)
     return recording, kabsch_calibration(recording)
 
 
@@ -52,14 +35,9 @@ def test_the_real_azure_pair_has_its_bones_from_the_first_frame(azure_set):
     camera's, the joints within 40 mm (median) of the cameras' mean and not behind it."""
     recording, calibration = azure_set
     skeleton = recording.streams()[0].skeleton
-    cameras = []
-    for name, stream in recording.cameras.items():
-        world = calibration.camera(name).to_world(stream.positions[:, 0])
-        world[stream.states[:, 0] == 0] = np.nan
-        cameras.append(world)
-    better = min(_spread_mm(c, skeleton) for c in cameras)
+    better = min(limb_spread(c, skeleton) for c in cameras_in_world(recording, calibration))
     fused = fuse_recording(recording, calibration).positions[:, 0]
-    assert _spread_mm(fused, skeleton) <= 0.5 * better
+    assert limb_spread(fused, skeleton) <= 0.5 * better
     prepared = observations(frames_from_recording(recording, calibration), calibration,
                             skeleton, FusionConfig())
     mean = naive_average(np.moveaxis(prepared.positions[:, :, 0], 1, 0),
@@ -72,12 +50,12 @@ def test_the_real_azure_pair_has_its_bones_from_the_first_frame(azure_set):
                for s in range(-3, 4)]
     assert int(np.argmin(shifted)) == 3  # no lag: closest unshifted
     # nobody grows: the first two seconds' limbs are the last ten seconds', within 5 mm
-    limbs = _limb_lengths(fused, skeleton)
+    limbs = limb_lengths(fused, skeleton)
     first, last = np.nanmedian(limbs[:60], axis=0), np.nanmedian(limbs[-300:], axis=0)
     np.testing.assert_allclose(first, last, rtol=0, atol=0.005)
     # learned as they come (online), the same fusion grows with the tracker
     running = fuse_recording(recording, calibration, RUNNING).positions[:, 0]
-    assert _spread_mm(running, skeleton) > 2 * _spread_mm(fused, skeleton)
+    assert limb_spread(running, skeleton) > 2 * limb_spread(fused, skeleton)
 
 
 def test_lengths_from_the_recording_are_nearer_the_truth():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import best_camera_mpjpe, shared
+from conftest import azure_pair, best_camera_mpjpe, cameras_in_world, limb_spread
 from skelfuse.errors import InputError
 from skelfuse.evaluation.baselines import baselines
 from skelfuse.evaluation.metrics import evaluate
@@ -246,35 +246,19 @@ def test_the_two_azure_kinects_fuse_into_a_steadier_skeleton():
     those of the better of the two real Azure Kinects (a plain average reaches about 0.8 x
     in jitter and makes the bones less steady)."""
     from skelfuse.calibrate import kabsch_calibration
-    from skelfuse.io import read_recording
 
     for session in ("01", "02"):
-        recording = read_recording([
-            f"master={shared('azure_kinect_dual', f'{session}_master', 'positions_3d.csv')}",
-            f"sub={shared('azure_kinect_dual', f'{session}_sub', 'positions_3d.csv')}",
-        ])
+        recording = azure_pair(session)
         calibration = kabsch_calibration(recording)
         fused = fuse_recording(recording, calibration).positions[:, 0]
         skeleton = recording.streams()[0].skeleton
-        cameras = []
-        for name, stream in recording.cameras.items():
-            world = calibration.camera(name).to_world(stream.positions[:, 0])
-            world[stream.states[:, 0] == 0] = np.nan
-            cameras.append(world)
+        cameras = cameras_in_world(recording, calibration)
         jitter = [_jitter(p) for p in cameras]
-        spread = [_bone_spread(p, skeleton) for p in cameras]
+        spread = [limb_spread(p, skeleton) for p in cameras]
         assert _jitter(fused) <= 0.6 * min(jitter)
-        assert _bone_spread(fused, skeleton) <= 0.6 * min(spread)
+        assert limb_spread(fused, skeleton) <= 0.6 * min(spread)
 
 
 def _jitter(positions: np.ndarray) -> float:
     second = positions[2:] - 2 * positions[1:-1] + positions[:-2]
     return float(np.nanmedian(np.linalg.norm(second, axis=-1)))
-
-
-def _bone_spread(positions: np.ndarray, skeleton) -> float:
-    limbs = [k for k, (_, child) in enumerate(skeleton.bones)
-             if skeleton.groups[child] in ("arm", "leg", "hand", "foot")]
-    lengths = np.linalg.norm(positions[:, skeleton.bones[limbs, 1]]
-                             - positions[:, skeleton.bones[limbs, 0]], axis=-1)
-    return float(np.nanmedian(np.nanstd(lengths, axis=0)))
