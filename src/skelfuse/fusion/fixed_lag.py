@@ -54,9 +54,11 @@ class DeepLag:
         """Ticks ``times`` ``(K,)`` of the loop's output (``out`` ``(K, S, J, 3)``,
         ``out_ids`` ``(K, S)``), their filter ``stored`` states and the lengths ``learned``
         ``(S, N)`` after the last of them (one tick per call keeps them exact)."""
+        # (views: the tick loop fills new output arrays at every call that keeps its states;
+        # the learned lengths are its live state, so they are copied)
         for k in range(len(times)):
-            states = {key: value[k].copy() for key, value in stored.items()}
-            self._recent.append((float(times[k]), out[k].copy(), out_ids[k].copy(), states,
+            states = {key: value[k] for key, value in stored.items()}
+            self._recent.append((float(times[k]), out[k], out_ids[k], states,
                                  None if learned is None else learned.copy()))
             if len(self._recent) > self.lag:
                 yield self._emit()
