@@ -114,3 +114,20 @@ def tick_gaps(csv_path: Path) -> np.ndarray:
     """Seconds between consecutive output times of a fused CSV."""
     times = np.unique(np.loadtxt(csv_path, delimiter=",", skiprows=1, usecols=1, ndmin=1))
     return np.diff(times)
+
+
+def people_in(csv_path: Path) -> str:
+    """Who a fused CSV holds, for a failure message: each person id's first and last output
+    time (seconds from the first frame) and mean pelvis ``(x, z)`` in metres."""
+    rows = np.genfromtxt(csv_path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    if rows.size == 0:
+        return "no fused frames"
+    start = float(rows["time"].min())
+    lines = []
+    for body in np.unique(rows["body"]):
+        mine = rows[(rows["body"] == body) & (rows["joint"] == rows["joint"][0])]
+        lines.append(f"person {body}: {mine['time'].min() - start:.2f}–"
+                     f"{mine['time'].max() - start:.2f} s, {mine.size} frames, at "
+                     f"({np.nanmean(mine['x']):.2f}, {np.nanmean(mine['z']):.2f}) m")
+    return "; ".join(lines)
+

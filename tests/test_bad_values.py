@@ -230,12 +230,26 @@ def configurations(draw):
     return changes
 
 
+_GROUPS_AT_1 = {"torso": 1.0, "head": 1.0, "arm": 1.0, "hand": 1.0, "leg": 1.0, "foot": 1.0}
+
+
 @settings(max_examples=40, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(changes=configurations())
 # found by this test: weights so small that their square underflows divided by zero
 @example(changes={"rule": {"rule": "weighted-average", "other_weight": 2.2485169112991733e-230},
                   "filter": {"kind": "particle"}, "particles": {"count": 64}})
+# found by this test: a particle cloud's summary that was not a covariance, which a fixed
+# lag of 9 frames amplified to joints 20 m away
+@example(changes={
+    "constraints": {"stiffness": 0.0, "tolerance": 1.0, "update_every": 1},
+    "filter": {"kind": "particle", "fixed_lag": 9,
+               "group_process_noise": {**_GROUPS_AT_1, "hand": 98.32313949628097,
+                                       "foot": 0.02486926471240924}},
+    "observation": {"inferred_factor": 1.0, "reference_depth": 1.0},
+    "outliers": {"group_gate": {**_GROUPS_AT_1, "head": 0.5000000000000001},
+                 "reacquire_frames": 1},
+    "particles": {"count": 64}})
 def test_any_accepted_configuration_fuses_to_skeletons(two_people, changes):
     """Many settings at their extremes at once (the way a fuzzer or a hasty user sets them):
     the filter may be poor, but it never lets a joint run away."""

@@ -225,3 +225,35 @@ def test_a_retune_reaches_the_running_fusion_keeps_its_tracks_and_replays(tmp_pa
     tail = slice(event["tick"] + 5, None)
     assert any(not np.array_equal(a.positions, b.positions) for a, b in
                zip(frames[tail], unchanged[tail], strict=True))
+
+
+def test_a_person_the_filter_only_predicts_is_not_counted_as_seen():
+    """The cameras stop reporting the walker halfway: the filter keeps predicting them for
+    up to ``filter.max_prediction``, so the fused output still carries them for a while,
+    but the hub's people count, which rests on ``Fuser.people_seen``, drops to 0 at once."""
+    from skelfuse.fusion.fuser import Fuser
+    from skelfuse.fusion.observe import CameraFrame, frames_from_recording
+    from skelfuse.sim.simulate import simulate
+
+    recording = simulate("cmu_131_01", "front-3", seed=0).recording
+    raw = frames_from_recording(recording, recording.calibration)
+    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                  recording.calibration)
+    period = float(np.median(np.diff(raw.tick_times)))
+    gone = raw.tick_times.size // 2
+    present, seen, times = [], [], []
+    for k, tick in enumerate(raw.tick_times):
+        frameset = {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
+                                      raw.body_ids[c][k]) if k < gone else None
+                    for c, name in enumerate(raw.cameras)}
+        frame = fuser.step(tick, frameset)
+        if frame is not None:
+            present.append(int(np.isfinite(frame.positions).any(axis=(1, 2)).sum()))
+            seen.append(fuser.people_seen(frame.time - period / 2))
+            times.append(frame.time)
+    present, seen, times = np.array(present), np.array(seen), np.array(times)
+    before, after = times < raw.tick_times[gone] - period / 2, times > raw.tick_times[gone]
+    assert np.all(present[before] == 1) and np.all(seen[before] == 1)
+    coasting = after & (present == 1)  # predicted, within filter.max_prediction (0.5 s)
+    assert 3 <= coasting.sum() <= 0.5 / period, coasting.sum()
+    assert np.all(seen[after] == 0)

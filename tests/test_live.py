@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from live_processes import Command, clock, tick_gaps, write_rig
+from live_processes import Command, clock, people_in, tick_gaps, write_rig
 
 pytest.importorskip("pylsl", reason="the live extra (pylsl) is not installed")
 
@@ -73,7 +73,9 @@ def test_hub_started_first_fuses_nodes_that_come_later(rig, tmp_path):
     states = {c["camera"]: c for c in last["cameras"]}
     assert set(states) == {"cam1", "cam2", "cam3"}
     assert all(c["state"] == "live" and c["rate"] > 20 for c in states.values()), states
-    assert last["fused"]["people"] == 1
+    counts = [s["fused"]["people"] for s in hub.statuses()]
+    assert last["fused"]["people"] == 1, (counts, people_in(tmp_path / "live.csv"),
+                                          hub.stderr())
     gaps = tick_gaps(tmp_path / "live.csv")
     assert len(gaps) > 200 and np.median(gaps) == pytest.approx(1 / 30, abs=2e-3)
 

@@ -299,3 +299,34 @@ def test_a_measurement_in_the_clouds_tail_redraws_it_instead_of_collapsing_it():
     # the redrawn cloud keeps the spread a Gaussian posterior would have; the other shrank
     assert np.sqrt(rescued.pc[0, 0, 0]) > 2 * np.sqrt(kept.pc[0, 0, 0])
     assert abs(rescued.x[0, 0] - 1.0) < 0.01  # at the measurement (σ 5 mm), not past it
+
+
+def test_a_clouds_summary_is_a_covariance_even_when_its_axes_and_velocities_correlate():
+    # a fast joint under much process noise: positions spread along one diagonal and each
+    # axis's velocity follows its position. The summary leaves out the velocities'
+    # cross-axis terms, and the matrix that was left had a negative eigenvalue, which a
+    # fixed lag of 9 frames amplified tick by tick to joints 20 m away
+    rng = np.random.default_rng(4)
+    along = rng.normal(0.0, 0.05, 64)
+    pp = np.empty((6, 64), np.float32)
+    for a in range(3):
+        pp[a] = 1.0 + along + rng.normal(0.0, 0.002, 64)
+        pp[3 + a] = 30.0 * (pp[a] - 1.0) + rng.normal(0.0, 0.1, 64)
+    w = np.ones(64, np.float32)
+    ref = np.ones(3)
+    sums, x, pc = np.empty(pf.N_SUMS), np.empty(6), np.empty((6, 6))
+    pf._sums(pp, w, ref, sums)
+    pf._summary(sums, ref, x, pc)
+    assert np.linalg.eigvalsh(pc).min() > 0
+    # the variances and each axis's position–velocity term are the cloud's own
+    sample = np.cov(pp.astype(np.float64), bias=True)
+    np.testing.assert_allclose(np.diag(pc), np.diag(sample), rtol=1e-4)
+    for a in range(3):
+        np.testing.assert_allclose(pc[a, 3 + a], sample[a, 3 + a], rtol=1e-4)
+    # a cloud whose summary is a covariance as it stands keeps its cross-axis terms
+    pp[:3] = rng.normal(1.0, 0.05, (3, 64))
+    pp[3:] = rng.normal(0.0, 0.1, (3, 64))
+    pf._sums(pp, w, ref, sums)
+    pf._summary(sums, ref, x, pc)
+    sample = np.cov(pp.astype(np.float64), bias=True)
+    np.testing.assert_allclose(pc[:3, :3], sample[:3, :3], rtol=1e-4, atol=1e-9)

@@ -142,6 +142,12 @@ class Fuser:
         """Person id -> ``(J-1,)`` learned bone lengths in metres (0 where not yet learned)."""
         return state.learned_bone_lengths(self._state)
 
+    def people_seen(self, since: float) -> int:
+        """How many people a camera has reported at or after world time ``since`` (seconds);
+        a person the filter only predicts (gone from view, or left behind where a looped
+        recording jumps back) is not counted."""
+        return state.people_seen(self._state, since)
+
     def mirrored_shares(self) -> dict[str, float | None]:
         """Camera -> the share of the people it reports now whose left and right it has
         swapped (a camera behind them); None where it reports nobody."""

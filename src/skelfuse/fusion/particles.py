@@ -336,9 +336,51 @@ def _summary(sums, ref, x, pc):
         for b in range(a + 1, 6):
             bound = 0.999 * np.sqrt(pc[a, a] * pc[b, b])
             pc[a, b] = pc[b, a] = min(max(pc[a, b], -bound), bound)
+    _hold_positive(pc)
     for a in range(3):
         x[a] = ref[a] + mean[a]
         x[3 + a] = mean[3 + a]
+
+
+@njit(cache=True)
+def _hold_positive(pc):
+    """Shrink the cross-axis position terms of a summary ``pc`` ``(6, 6)`` until it is
+    positive definite. Leaving out the velocities' cross-axis terms (see :func:`_summary`)
+    can leave a matrix that is not a covariance at all: a cloud whose positions are
+    correlated across axes and whose velocities follow its positions closely (a fast joint,
+    much process noise) gave one with a negative eigenvalue, and the fixed-lag smoother
+    over several frames amplified that tick by tick to joints 20 m away. With velocities
+    of different axes uncorrelated, ``pc`` is positive definite exactly when each velocity
+    variance is positive and the positions' block less what each axis's velocity explains
+    (its Schur complement) is; the latter's cross-axis terms are halved until it is."""
+    s = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            s[a, b] = pc[a, b]
+        s[a, a] -= pc[a, 3 + a] * pc[a, 3 + a] / pc[3 + a, 3 + a]
+    scale = 1.0
+    while scale > 1e-3 and not _definite3(s, scale):
+        scale *= 0.5
+    if scale == 1.0:
+        return
+    if scale <= 1e-3:
+        scale = 0.0
+    for a in range(3):
+        for b in range(3):
+            if a != b:
+                pc[a, b] *= scale
+
+
+@njit(cache=True)
+def _definite3(s, scale):
+    """Whether the symmetric ``s`` ``(3, 3)``, off-diagonal terms times ``scale``, is
+    positive definite with some margin (Sylvester: every leading minor positive)."""
+    a, b, c = s[0, 0], s[1, 1], s[2, 2]
+    ab, ac, bc = scale * s[0, 1], scale * s[0, 2], scale * s[1, 2]
+    if not a > 0.0 or not a * b - ab * ab > 1e-6 * a * b:
+        return False
+    det = a * (b * c - bc * bc) - ab * (ab * c - bc * ac) + ac * (ab * bc - b * ac)
+    return det > 1e-9 * a * b * c
 
 
 @njit(cache=True)

@@ -45,8 +45,8 @@ from .kernel.types import (
 from .observe import Observations
 
 __all__ = ["KernelState", "advance", "allocate", "copy_state", "kernel_inputs",
-           "learned_bone_lengths", "mirrored_shares", "needed_bytes", "rescued_share",
-           "retune"]
+           "learned_bone_lengths", "mirrored_shares", "needed_bytes", "people_seen",
+           "rescued_share", "retune"]
 
 #: The filter kinds that estimate nothing themselves: the kernel fuses each tick's reports
 #: and (for Holt and One Euro) the baselines smooth them afterwards.
@@ -275,6 +275,14 @@ def learned_bone_lengths(state: KernelState) -> dict[int, np.ndarray]:
     people = state.people
     return {int(people.person_ids[p]): state.bones.learned[p].copy()
             for p in np.flatnonzero(people.alive)}
+
+
+def people_seen(state: KernelState, since: float) -> int:
+    """How many people a camera has reported at or after world time ``since`` (seconds):
+    the people being tracked, not those coasting on a prediction since they were last
+    seen."""
+    people = state.people
+    return int((people.alive & (people.last_seen >= since)).sum())
 
 
 def mirrored_shares(state: KernelState, n_cameras: int) -> list[float | None]:

@@ -168,7 +168,7 @@ class Hub:
         self.ticks = 0
         self.published = 0
         self.latencies: deque[float] = deque(maxlen=100_000)  # s, publication - tick time
-        self.people = 0  # fused people, the median over the last 30 frames published
+        self.people = 0  # people the cameras report, the median over the last 30 frames
         self._counts: deque[int] = deque(maxlen=30)
         self._cpu = (time.process_time(), time.perf_counter())
         self.cpu_share = 0.0
@@ -498,10 +498,11 @@ class Hub:
             self.recorder.fused(fused)
         self.latencies.append(self.transport.clock() - fused.time)
         self.published += 1
-        present = np.isfinite(fused.positions).any(axis=(1, 2))
-        # over the last second, so a body that flickers in for a few frames (a camera
-        # joining, the last ticks of a session) is not counted as a person
-        self._counts.append(int(present.sum()))
+        # the people cameras report, not those the filter still predicts (for up to
+        # filter.max_prediction after they were last seen: a person who left, or where a
+        # looped recording jumps back); over the last second, so a body that flickers in for
+        # a few frames (a camera joining, the last ticks of a session) is not counted either
+        self._counts.append(self.fuser.people_seen(fused.time - 0.5 / self.options.rate))
         self.people = int(np.median(self._counts))
 
     # ----- status ---------------------------------------------------------------------------
