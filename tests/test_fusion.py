@@ -262,3 +262,24 @@ def test_the_two_azure_kinects_fuse_into_a_steadier_skeleton():
 def _jitter(positions: np.ndarray) -> float:
     second = positions[2:] - 2 * positions[1:-1] + positions[:-2]
     return float(np.nanmedian(np.linalg.norm(second, axis=-1)))
+
+
+def test_a_body_that_started_a_person_of_its_own_is_folded_into_the_person(front3):
+    """cam3's first reports of the walker are a metre off (beyond the association gate), so
+    its body starts a second person; once its reports are right again, the two estimates
+    coincide and no camera tells them apart: they are one person followed twice, and the
+    newer is folded into the older instead of living on beside it."""
+    streams = [s.renamed(s.name) for s in front3.streams()]
+    late = streams[2]
+    late.positions, late.states = late.positions.copy(), late.states.copy()
+    late.states[:30] = 0  # cam3 joins late ...
+    late.positions[30:36, ..., 0] += 1.0  # ... with six frames a metre off
+    recording = Recording.from_streams(streams, calibration=front3.calibration,
+                                       truth=front3.truth)
+    fused = fuse_recording(recording)
+    present = np.isfinite(fused.positions).any(axis=(2, 3))  # (frames, people)
+    assert present.sum(axis=1).max() == 2  # the second person did start ...
+    settled = fused.timestamps > fused.timestamps[0] + 2.0
+    assert np.all(present[settled].sum(axis=1) == 1)  # ... and is gone within a second
+    assert present[settled, 0].all()  # the first person (the older id) goes on
+    assert evaluate(fused, front3.truth).mpjpe_mm < best_camera_mpjpe(front3)

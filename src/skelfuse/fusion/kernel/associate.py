@@ -4,6 +4,10 @@ A camera keeps the body id it was matched to; a new body id goes to the nearest 
 (pelvis on the floor, within ``association_gate`` metres) the camera does not see yet, else
 starts a new person. A camera newly matched to a person it sees from behind expects that
 person mirrored (a Kinect assumes it is faced), so its left/right flags start swapped.
+
+Two people whose estimates coincide (:data:`DUPLICATE_DISTANCE`) and whom no camera tells
+apart are one person followed twice (a camera's body that started a person of its own, say
+where the pelvis estimate was briefly lost): the newer is folded into the older.
 """
 
 from __future__ import annotations
@@ -13,7 +17,13 @@ from numba import njit
 
 from .facing import label_facing
 
-__all__ = ["associate", "start_person"]
+__all__ = ["DUPLICATE_DISTANCE", "DUPLICATE_JOINTS", "associate", "start_person"]
+
+#: Two people are one followed twice when the mean distance between their estimates of the
+#: joints both have is under this, metres (two bodies that close would overlap), ...
+DUPLICATE_DISTANCE = 0.15
+#: ... over at least this many joints, and no camera reports both.
+DUPLICATE_JOINTS = 8
 
 
 @njit(cache=True, no_cpython_wrapper=True)
@@ -204,3 +214,62 @@ def associate(k, t, obs, tracks, people, labels, bones, topology, params, work):
                     anchored[chosen] = True
                     anchor[chosen, 0] = cx
                     anchor[chosen, 1] = cz
+    _fold_duplicates(tracks, people, labels, work)
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _fold_duplicates(tracks, people, labels, work):
+    """Fold each person followed twice into the older of the two (see the module
+    docstring): the newer one's cameras, with their body ids, labels and offsets, go to the
+    older, and the newer slot is freed."""
+    alive = people.alive
+    assoc = people.assoc
+    body_of = work.body_of
+    for q in range(alive.shape[0]):
+        if not alive[q]:
+            continue
+        for p in range(alive.shape[0]):
+            if p == q or not alive[p] or people.person_ids[p] > people.person_ids[q]:
+                continue
+            if _same_person(p, q, tracks, assoc):
+                _fold(q, p, tracks, people, labels, body_of)
+                break
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _same_person(p, q, tracks, assoc):
+    """Whether people ``p`` and ``q`` are one: no camera has a body for each, and their
+    estimates coincide over enough joints."""
+    for c in range(assoc.shape[1]):
+        if assoc[p, c] >= 0 and assoc[q, c] >= 0:
+            return False  # one camera sees two bodies: two people
+    x, init = tracks.x, tracks.init
+    total, n = 0.0, 0
+    for j in range(x.shape[1]):
+        if init[p, j] and init[q, j]:
+            dx = x[p, j, 0] - x[q, j, 0]
+            dy = x[p, j, 1] - x[q, j, 1]
+            dz = x[p, j, 2] - x[q, j, 2]
+            total += np.sqrt(dx * dx + dy * dy + dz * dz)
+            n += 1
+    return n >= DUPLICATE_JOINTS and total < DUPLICATE_DISTANCE * n
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _fold(q, p, tracks, people, labels, body_of):
+    """Person ``q``'s cameras go to person ``p``; ``q`` is no more."""
+    assoc, offset = people.assoc, tracks.offset
+    flags, pending = labels.flags, labels.pending
+    for c in range(assoc.shape[1]):
+        if assoc[q, c] < 0:
+            continue
+        assoc[p, c] = assoc[q, c]
+        body_of[p, c] = body_of[q, c]
+        offset[p, c, :, :] = offset[q, c, :, :]
+        flags[p, c, :] = flags[q, c, :]
+        pending[p, c, :] = pending[q, c, :]
+        assoc[q, c] = -1
+        body_of[q, c] = -1
+    people.last_seen[p] = max(people.last_seen[p], people.last_seen[q])
+    people.alive[q] = False
+
