@@ -144,8 +144,8 @@ class Fuser:
 
     def people_seen(self, since: float) -> int:
         """How many people a camera has reported at or after world time ``since`` (seconds);
-        a person the filter only predicts (gone from view, or left behind where a looped
-        recording jumps back) is not counted."""
+        a person the filter only predicts (gone from every camera's view, for up to
+        ``filter.max_prediction``) is not counted."""
         return state.people_seen(self._state, since)
 
     def mirrored_shares(self) -> dict[str, float | None]:

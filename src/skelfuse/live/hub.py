@@ -499,9 +499,9 @@ class Hub:
         self.latencies.append(self.transport.clock() - fused.time)
         self.published += 1
         # the people cameras report, not those the filter still predicts (for up to
-        # filter.max_prediction after they were last seen: a person who left, or where a
-        # looped recording jumps back); over the last second, so a body that flickers in for
-        # a few frames (a camera joining, the last ticks of a session) is not counted either
+        # filter.max_prediction after a person left every camera's view); over the last
+        # second, so a body that flickers in for a few frames (a camera joining, the last
+        # ticks of a session) is not counted either
         self._counts.append(self.fuser.people_seen(fused.time - 0.5 / self.options.rate))
         self.people = int(np.median(self._counts))
 

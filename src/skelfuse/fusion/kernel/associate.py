@@ -6,8 +6,8 @@ starts a new person. A camera newly matched to a person it sees from behind expe
 person mirrored (a Kinect assumes it is faced), so its left/right flags start swapped.
 
 Two people whose estimates coincide (:data:`DUPLICATE_DISTANCE`) and whom no camera tells
-apart are one person followed twice (a camera's body that started a person of its own, say
-where the pelvis estimate was briefly lost): the newer is folded into the older.
+apart are one person followed twice (a camera's body whose first reports were beyond the
+association gate started a person of its own): the newer is folded into the older.
 """
 
 from __future__ import annotations
@@ -272,4 +272,3 @@ def _fold(q, p, tracks, people, labels, body_of):
         body_of[q, c] = -1
     people.last_seen[p] = max(people.last_seen[p], people.last_seen[q])
     people.alive[q] = False
-
