@@ -160,8 +160,13 @@ def test_fuse_writes_the_output_layout_and_beats_the_best_camera(simulated, tmp_
     out = tmp_path / "fused.csv"
     assert main(["fuse", str(simulated / "recording.skf"), "-o", str(out), *flags]) == 0
     lines = out.read_text().splitlines()
-    assert lines[0] == "frame,time,body,joint,x,y,z"
+    assert lines[0] == "frame,time,body,joint,x,y,z,spread"
     assert lines[1].split(",")[2] == "0"  # person id
+    # each joint's uncertainty, metres: never missing, typically a centimetre or two (a
+    # joint only one camera infers, seen from behind, unfiltered: over half a metre)
+    spreads = np.array([float(line.split(",")[7]) for line in lines[1:]])
+    assert np.all((spreads > 1e-4) & (spreads < 1.0)), (spreads.min(), spreads.max())
+    assert 0.005 < np.median(spreads) < 0.05, np.median(spreads)
     capsys.readouterr()
     assert main(["eval", str(out), "--truth", str(simulated / "recording.skf")]) == 0
     table = capsys.readouterr().out.splitlines()

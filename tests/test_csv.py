@@ -49,7 +49,7 @@ def test_fused_layout_reads_as_one_tracked_camera_named_after_the_file(tmp_path)
     path = tmp_path / "fused.csv"
     write_fused_csv(path, np.arange(4) / 30, positions, np.array([0]),
                     [f"{n}" for n in make_stream().skeleton.joint_names])
-    assert path.read_text().splitlines()[0] == "frame,time,body,joint,x,y,z"
+    assert path.read_text().splitlines()[0] == "frame,time,body,joint,x,y,z,spread"
     (stream,) = read_csv(path)
     assert stream.name == "fused"
     assert (stream.states[np.isfinite(stream.positions[..., 0])] == 2).all()

@@ -18,7 +18,6 @@ from skelfuse.fusion import fuser as pipeline
 from skelfuse.fusion import offline
 from skelfuse.fusion.config import FusionConfig
 from skelfuse.io import read_file, read_recording
-from skelfuse.io.fused_csv import write_fused_csv
 from skelfuse.io.native import write_native
 from skelfuse.io.source import open_recording
 from skelfuse.pipeline.offline import fuse_files
@@ -154,8 +153,7 @@ def test_the_file_written_as_it_goes_is_the_file_of_the_whole(rig, tmp_path, mon
     path = tmp_path / "rig.skf"
     write_native(rig, path)
     expected = pipeline.fuse_recording(rig)
-    write_fused_csv(tmp_path / "whole.csv", expected.timestamps, expected.positions,
-                    expected.person_ids, expected.skeleton.joint_names)
+    fuse_files([str(path)], tmp_path / "whole.csv")  # the recording in one chunk
     monkeypatch.setattr(pipeline, "CHUNK_BYTES", 1)
     result = fuse_files([str(path)], tmp_path / "chunks.csv")
     assert (tmp_path / "chunks.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()

@@ -119,7 +119,7 @@ def test_a_symlinked_output_stays_a_link_and_its_target_gets_the_data(sim, tmp_p
     link.symlink_to(target)
     assert main(["fuse", str(sim / "recording.skf"), "-o", str(link)]) == 0
     assert link.is_symlink() and os.readlink(link) == str(target)
-    assert target.read_text().startswith("frame,time,body,joint,x,y,z\n")
+    assert target.read_text().startswith("frame,time,body,joint,x,y,z,spread\n")
     assert stat.S_IMODE(target.stat().st_mode) == 0o640  # the target's permissions kept
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
 
@@ -142,7 +142,7 @@ def test_a_fifo_is_streamed_to_not_replaced(sim, tmp_path):
     assert main(["fuse", str(sim / "recording.skf"), "-o", str(fifo)]) == 0
     reader.join(timeout=60)
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
-    assert received and received[0].startswith(b"frame,time,body,joint,x,y,z\n")
+    assert received and received[0].startswith(b"frame,time,body,joint,x,y,z,spread\n")
     assert received[0].count(b"\n") > 1000
 
 
@@ -153,7 +153,7 @@ def test_dash_and_dev_stdout_write_to_standard_output(sim, tmp_path):
         result = _run("fuse", recording, "-o", output, cwd=tmp_path)
         assert result.returncode == 0, result.stderr
         lines = result.stdout.decode().splitlines()
-        assert lines[0] == "frame,time,body,joint,x,y,z" and len(lines) > 1000
+        assert lines[0] == "frame,time,body,joint,x,y,z,spread" and len(lines) > 1000
         # the report goes to stderr, so standard output holds the CSV alone
         assert b"wrote" in result.stderr and not any(line.startswith("fused") for line in lines)
     assert os.listdir(tmp_path) == []  # no file named "-"

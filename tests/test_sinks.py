@@ -78,7 +78,7 @@ def test_csv_sink_writes_the_same_bytes_a_tick_or_a_chunk_at_a_time(tmp_path):
         writer.write(whole)
     assert (tmp_path / "writer.csv").read_bytes() == by_chunk  # today's writer, byte for byte
     lines = by_chunk.decode().splitlines()
-    assert lines[0] == "frame,time,body,joint,x,y,z"
+    assert lines[0] == "frame,time,body,joint,x,y,z,spread"
     assert lines[1].startswith("0,1.500000,7,")
     assert {line.split(",")[2] for line in lines[1:]} == {"7", "3", "12"}  # 40: no estimate
 
@@ -100,6 +100,48 @@ def test_csv_sink_output_reads_back_as_the_fused_people(tmp_path):
         column = expected.person_ids.tolist().index(stream.body_ids[t, b])
         np.testing.assert_allclose(stream.positions[t, b], expected.positions[ticks[t], column],
                                    atol=1e-6)  # micrometres; NaN where not estimated
+
+
+def test_the_csv_gives_each_joint_its_spread_and_an_empty_field_where_none(tmp_path):
+    rng = np.random.default_rng(5)
+    chunks = []
+    for chunk in fused_chunks():
+        spreads = rng.uniform(0.001, 0.05, chunk.positions.shape[:3])
+        spreads[rng.random(spreads.shape) < 0.1] = np.nan  # a joint estimated without one
+        chunks.append(FusedChunk(chunk.times, chunk.positions, chunk.ids, spreads))
+    text = _csv_bytes(tmp_path / "fused.csv",
+                      lambda sink: [sink.write_chunk(c) for c in chunks]).decode()
+    times = np.concatenate([c.times for c in chunks])
+    ids = np.concatenate([c.ids for c in chunks])
+    spreads = np.concatenate([c.spreads for c in chunks])
+    rows = text.splitlines()[1:]
+    assert rows and all(len(row.split(",")) == 8 for row in rows)
+    empty = 0
+    for row in rows:
+        frame, time, body, joint, *_, spread = row.split(",")
+        k = int(frame)
+        assert float(time) == pytest.approx(times[k], abs=1e-6)
+        slot = ids[k].tolist().index(int(body))
+        value = spreads[k, slot, SKELETON.index(joint)]
+        if np.isnan(value):
+            assert spread == ""
+            empty += 1
+        else:
+            assert float(spread) == pytest.approx(value, abs=5e-7)  # to the micrometre
+    assert 0 < empty < len(rows) / 4
+    # a reader of the seven columns INTERFACES.md names gets the same people
+    (stream,) = read_file(tmp_path / "fused.csv").streams()
+    (plain,) = read_file(_write_plain(tmp_path, chunks)).streams()
+    np.testing.assert_array_equal(stream.positions, plain.positions)
+
+
+def _write_plain(tmp_path: Path, chunks) -> Path:
+    path = tmp_path / "plain.csv"
+    with CsvSink(path) as sink:
+        sink.open(SKELETON)
+        for chunk in chunks:
+            sink.write_chunk(FusedChunk(chunk.times, chunk.positions, chunk.ids))
+    return path
 
 
 def test_memory_sink_gathers_the_same_arrays_a_tick_or_a_chunk_at_a_time():
@@ -208,7 +250,7 @@ def test_targets_name_their_sink(tmp_path):
     sink = open_sink(f"csv:{tmp_path / 'plain'}", SKELETON)
     sink.write_chunk(fused_chunks()[0])
     sink.close()
-    assert (tmp_path / "plain").read_text().startswith("frame,time,body,joint,x,y,z\n")
+    assert (tmp_path / "plain").read_text().startswith("frame,time,body,joint,x,y,z,spread\n")
     assert isinstance(sink, Sink) and isinstance(MemorySink(), Sink)
 
 

@@ -36,14 +36,15 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
     from ..evaluation.metrics import evaluate
     from ..evaluation.report import format_table
     from ..fusion.config import FusionConfig
-    from ..fusion.fuser import fuse_recording
+    from ..fusion.fuser import Fuser, fuse_recording
     from ..fusion.smoothers import smooth_pose_sequence
     from ..fusion.warmup import warm_up
     from ..io.atomic import output_folder
     from ..io.calibration import write_calibration
-    from ..io.fused_csv import write_fused_csv
     from ..io.native import write_native
+    from ..model.frames import PoseCollector
     from ..sim.simulate import simulate
+    from ..sinks.csv import CsvSink
 
     output_folder(output, "the demo")
     os.makedirs(output, exist_ok=True)
@@ -58,7 +59,13 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
     default = FusionConfig()
     particle = default.with_changes(filter={"kind": "particle"})
     warm_up(default, particle, note=compile_note)
-    fused = fuse_recording(recording, config=default)
+    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                  recording.calibration, default)
+    chunks = list(fuser.chunks(recording))  # kept for fused.csv, which carries the spreads
+    collector = PoseCollector(fuser.skeleton)
+    for chunk in chunks:
+        collector.add(chunk)
+    fused = collector.sequence()
     estimates = {f"skelfuse ({default.rule.rule}, Kalman CV)": fused}
     candidates = baselines(recording)
     estimates.update(candidates)
@@ -74,8 +81,10 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
     rows = {name: evaluate(sequence, truth) for name, sequence in estimates.items()}
 
     fused_csv = os.path.join(output, "fused.csv")
-    write_fused_csv(fused_csv, fused.timestamps, fused.positions, fused.person_ids,
-                    fused.skeleton.joint_names)
+    with CsvSink(fused_csv) as sink:
+        sink.open(fused.skeleton)
+        for chunk in chunks:
+            sink.write_chunk(chunk)
     best = next(name for name in rows if name.startswith("best camera"))
     figure_rows = {name: rows[name] for name in (next(iter(rows)), best, "naive average",
                                                  "thesis: extended-best-camera, Kalman CV")}

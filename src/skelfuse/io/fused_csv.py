@@ -1,5 +1,6 @@
-"""Fused skeletons to the skelfuse CSV layout (``frame,time,person,joint,x,y,z``, world
-frame, metres; INTERFACES.md), streamed a chunk at a time."""
+"""Fused skeletons to the skelfuse CSV layout (``frame,time,body,joint,x,y,z,spread``, world
+frame, metres; INTERFACES.md's seven columns, then each joint's uncertainty), streamed a
+chunk at a time."""
 
 from __future__ import annotations
 
@@ -11,13 +12,17 @@ import numpy as np
 from .atomic import atomic_open
 from .csv import REQUIRED
 
-__all__ = ["POSITION_FORMAT", "TIME_FORMAT", "FusedCsvWriter", "as_written", "write_fused_csv"]
+__all__ = ["FUSED_COLUMNS", "POSITION_FORMAT", "TIME_FORMAT", "FusedCsvWriter", "as_written",
+           "write_fused_csv"]
 
 #: How a time (s) and a coordinate (m) are written: to the microsecond and the micrometre.
 TIME_FORMAT = "%.6f"
 POSITION_FORMAT = "%.6f"
+#: The header: INTERFACES.md's columns, then ``spread``, the joint's uncertainty (the RMS
+#: per-axis standard deviation of its position, metres; empty where the source has none).
+FUSED_COLUMNS = (*REQUIRED, "spread")
 _STAMP = "%d," + TIME_FORMAT + ","
-_ROW = "%s%s" + ",".join([POSITION_FORMAT] * 3) + "\n"
+_ROW = "%s%s" + ",".join([POSITION_FORMAT] * 3) + ",%s\n"
 
 
 def as_written(values: np.ndarray, text_format: str = POSITION_FORMAT) -> np.ndarray:
@@ -102,7 +107,7 @@ class FusedCsvWriter:
         self._file = context.__enter__()
         self._context = context
         try:
-            self._file.write(",".join(REQUIRED) + "\n")
+            self._file.write(",".join(FUSED_COLUMNS) + "\n")
         except BaseException as error:
             self.close(error)
             raise
@@ -128,10 +133,11 @@ class FusedCsvWriter:
 
     def write(self, chunk) -> None:
         """Append the frames of ``chunk`` (positions ``(K, S, J, 3)`` metres, world frame;
-        person ids ``(K, S)``, -1 for an empty slot)."""
+        person ids ``(K, S)``, -1 for an empty slot; spreads ``(K, S, J)`` metres or None)."""
         self.order.update(chunk.ids)
         rank = self.order.rank
         finite = np.isfinite(chunk.positions).all(axis=-1)
+        spreads = chunk.spreads
         names = self.joint_names
         lines = []
         for k in range(len(chunk)):
@@ -148,9 +154,19 @@ class FusedCsvWriter:
                 self._written.add(person)
                 base = f"{stamp}{person},"
                 xyz = chunk.positions[k, s].tolist()
+                spread = None if spreads is None else spreads[k, s].tolist()
                 for j in np.flatnonzero(finite[k, s]).tolist():
-                    lines.append(_ROW % (base, names[j], *xyz[j]))
+                    lines.append(_ROW % (base, names[j], *xyz[j], _spread_text(spread, j)))
             self.frames_written += 1
         self.rows += len(lines)
         self.ticks += len(chunk)
         self._file.write("".join(lines))
+
+
+def _spread_text(spread: list | None, j: int) -> str:
+    """Joint ``j``'s spread as the CSV writes it (metres, to the micrometre); an empty field
+    where it is NaN or the source gives none."""
+    if spread is None or spread[j] != spread[j]:
+        return ""
+    return POSITION_FORMAT % spread[j]
+

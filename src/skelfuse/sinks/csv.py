@@ -1,5 +1,6 @@
-"""The fused-skeleton CSV as a sink (INTERFACES.md: ``frame,time,body,joint,x,y,z``, world
-frame, metres): what ``skelfuse fuse`` writes, and ``skelfuse live --csv`` next."""
+"""The fused-skeleton CSV as a sink (INTERFACES.md's ``frame,time,body,joint,x,y,z``, world
+frame, metres, then ``spread``, each joint's uncertainty): what ``skelfuse fuse`` writes, and
+``skelfuse live --csv`` next."""
 
 from __future__ import annotations
 

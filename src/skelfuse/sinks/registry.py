@@ -135,7 +135,7 @@ def open_sink(target: str | PathLike[str] | Sink, skeleton: SkeletonDefinition, 
     return sink
 
 
-register_sink(SinkKind("csv", "fused-skeleton CSV (frame,time,body,joint,x,y,z)", (".csv",),
+register_sink(SinkKind("csv", "fused-skeleton CSV (frame,time,body,joint,x,y,z,spread)", (".csv",),
                        CsvSink, argument="PATH"))
 register_sink(SinkKind("skf", "skelfuse recording of the fused people (no cameras)", (".skf",),
                        SkfSink, argument="PATH"))
