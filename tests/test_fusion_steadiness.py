@@ -141,3 +141,38 @@ def test_a_lag_of_several_frames_needs_a_filter_to_smooth():
         FusionConfig().with_changes(filter={"kind": "holt", "fixed_lag": 3})
     with pytest.raises(InputError, match="fixed_lag"):
         FusionConfig().with_changes(filter={"fixed_lag": 11})
+
+
+def test_the_smoother_steps_over_a_covariance_that_is_not_one():
+    """One joint over three ticks, moving 1 m/s: the smoother pulls tick 0 towards what
+    follows when the covariances are sound, and leaves it at its filtered state where the
+    prediction's covariance is not positive definite (its gain would amplify)."""
+    from skelfuse.fusion.offline import rts_pass
+
+    dt = 1 / 30
+    f = np.eye(6)
+    f[:3, 3:] = dt * np.eye(3)
+    xs_f = np.zeros((3, 1, 1, 6))
+    xs_f[:, 0, 0, 0] = [0.0, 0.05, 0.10]  # the measurements ran ahead of the prediction
+    xs_f[:, 0, 0, 3] = 1.0
+    ps_f = np.broadcast_to(np.diag([1e-4] * 3 + [1e-2] * 3), (3, 1, 1, 6, 6)).copy()
+    xs_p = np.einsum("ab,kb->ka", f, xs_f[:, 0, 0])[:, None, None]
+    xs_p = np.roll(xs_p, 1, axis=0)  # the prediction of tick k from tick k - 1
+    q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
+                  [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]])  # white acceleration, 1 m²/s³
+    ps_p = np.broadcast_to(f @ ps_f[0, 0, 0] @ f.T + q, (3, 1, 1, 6, 6)).copy()
+    dts = np.full((3, 1), dt)
+    ids = np.zeros((3, 1), np.int64)
+    ok = np.ones((3, 1, 1), bool)
+
+    def smoothed(ps_p):
+        positions, spreads = np.empty((3, 1, 1, 3)), np.empty((3, 1, 1))
+        rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, False, positions, spreads)
+        assert np.isfinite(positions).all() and np.isfinite(spreads).all()
+        return positions[0, 0, 0, 0]
+
+    assert smoothed(ps_p) > 0.01  # pulled forward, towards the ticks after
+    broken = ps_p.copy()
+    broken[1, 0, 0, 0, 1] = broken[1, 0, 0, 1, 0] = 2 * broken[1, 0, 0, 0, 0]  # |ρ| = 2
+    assert np.linalg.eigvalsh(broken[1, 0, 0]).min() < 0
+    assert smoothed(broken) == xs_f[0, 0, 0, 0]  # the filtered state stands

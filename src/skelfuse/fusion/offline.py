@@ -324,8 +324,10 @@ def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spr
     ``ids`` ``(W, S)`` who holds each slot and ``ok`` ``(W, S, J)`` which joints are
     estimated. A step, ``x_s[k] = x_f[k] + C (x_s[k+1] - x_p[k+1])`` with
     ``C = P_f[k] Fᵀ P_p[k+1]⁻¹`` and ``P_s[k] = P_f[k] + C (P_s[k+1] - P_p[k+1]) Cᵀ``, runs
-    where the same person holds the slot at both ticks and the joint is estimated at both;
-    elsewhere the tick's filtered state stands. The last tick is its filtered state."""
+    where the same person holds the slot at both ticks, the joint is estimated at both and
+    ``P_p[k+1]`` is positive definite; elsewhere the tick's filtered state stands (a
+    covariance that is not one would turn the gain into an amplifier, step after step).
+    The last tick is its filtered state."""
     window = xs_f.shape[0]
     f = np.eye(6)
     if zero_velocity:
@@ -339,7 +341,7 @@ def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spr
             for k in range(window - 2, -1, -1):
                 predicted = ps_p[k + 1, s, j]
                 if not (ids[k, s] == ids[k + 1, s] and ids[k, s] >= 0 and ok[k, s, j]
-                        and ok[k + 1, s, j]) or abs(np.linalg.det(predicted)) < 1e-300:
+                        and ok[k + 1, s, j]) or not _positive_definite(predicted):
                     x = xs_f[k, s, j].copy()
                     p = ps_f[k, s, j].copy()
                 else:
@@ -350,6 +352,26 @@ def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spr
                     x = xs_f[k, s, j] + gain @ (x - xs_p[k + 1, s, j])
                     p = ps_f[k, s, j] + gain @ (p - predicted) @ gain.T
                 _put(positions[k, s, j], spreads[k, s], j, x, p)
+
+
+@njit(cache=True)
+def _positive_definite(m) -> bool:
+    """Whether the symmetric ``m`` ``(n, n)`` is positive definite: its Cholesky
+    factorisation finds a positive pivot at every step."""
+    n = m.shape[0]
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            total = m[i, j]
+            for k in range(j):
+                total -= low[i, k] * low[j, k]
+            if i == j:
+                if not total > 1e-300:
+                    return False
+                low[i, i] = np.sqrt(total)
+            else:
+                low[i, j] = total / low[j, j]
+    return True
 
 
 @njit(cache=True)
