@@ -32,6 +32,7 @@ from ..model.frames import FusedChunk, PersonOrder, PoseCollector
 from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
 from .fixed_lag import DeepLag
+from .kernel.kalman import cholesky
 from .lengths import hold_to_recording_lengths
 from .observe import drop_impossible
 
@@ -329,6 +330,7 @@ def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spr
     covariance that is not one would turn the gain into an amplifier, step after step).
     The last tick is its filtered state."""
     window = xs_f.shape[0]
+    low = np.empty((6, 6))  # the Cholesky factor that checks each prediction's covariance
     f = np.eye(6)
     if zero_velocity:
         for a in range(3, 6):
@@ -341,7 +343,8 @@ def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spr
             for k in range(window - 2, -1, -1):
                 predicted = ps_p[k + 1, s, j]
                 if not (ids[k, s] == ids[k + 1, s] and ids[k, s] >= 0 and ok[k, s, j]
-                        and ok[k + 1, s, j]) or not _positive_definite(predicted):
+                        and ok[k + 1, s, j]) or not cholesky(predicted, low, 1e-300, 0.0,
+                                                               False):
                     x = xs_f[k, s, j].copy()
                     p = ps_f[k, s, j].copy()
                 else:
@@ -352,26 +355,6 @@ def rts_pass(xs_f, ps_f, xs_p, ps_p, dts, ids, ok, zero_velocity, positions, spr
                     x = xs_f[k, s, j] + gain @ (x - xs_p[k + 1, s, j])
                     p = ps_f[k, s, j] + gain @ (p - predicted) @ gain.T
                 _put(positions[k, s, j], spreads[k, s], j, x, p)
-
-
-@njit(cache=True)
-def _positive_definite(m) -> bool:
-    """Whether the symmetric ``m`` ``(n, n)`` is positive definite: its Cholesky
-    factorisation finds a positive pivot at every step."""
-    n = m.shape[0]
-    low = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1):
-            total = m[i, j]
-            for k in range(j):
-                total -= low[i, k] * low[j, k]
-            if i == j:
-                if not total > 1e-300:
-                    return False
-                low[i, i] = np.sqrt(total)
-            else:
-                low[i, j] = total / low[j, j]
-    return True
 
 
 @njit(cache=True)

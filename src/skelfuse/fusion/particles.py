@@ -42,7 +42,7 @@ from numba.extending import intrinsic
 
 from .config import ESTIMATORS
 from .draws import RESAMPLERS, fill_normals, normal, resample, seed_states
-from .kernel.kalman import inverse3, update
+from .kernel.kalman import cholesky, inverse3, update
 
 __all__ = ["ESTIMATORS", "RESAMPLERS", "advance_person", "draw_clouds", "follow_moves",
            "seed_states", "swap_clouds"]
@@ -124,16 +124,8 @@ def _draw(pp, lw, x, pc, state):
     """Fill a cloud ``pp`` ``(D, N)`` from the Gaussian ``x`` ``(6,)``, ``pc`` ``(6, 6)``
     (its first D dimensions, correlations included); uniform weights."""
     n, dims = pp.shape[1], pp.shape[0]
-    low = np.zeros((dims, dims))  # Cholesky factor, every pivot held above (1 µm)²
-    for a in range(dims):
-        for b in range(a + 1):
-            s = pc[a, b]
-            for m in range(b):
-                s -= low[a, m] * low[b, m]
-            if a == b:
-                low[a, a] = np.sqrt(max(s, 1e-12))
-            else:
-                low[a, b] = s / low[b, b]
+    low = np.empty((dims, dims))
+    cholesky(pc, low, 1e-12, 0.0, True)  # every pivot held at (1 µm)² or more
     key, base = state[0], state[1]
     deviate = np.empty(dims)
     for i in range(n):
@@ -358,29 +350,21 @@ def _hold_positive(pc):
         for b in range(3):
             s[a, b] = pc[a, b]
         s[a, a] -= pc[a, 3 + a] * pc[a, 3 + a] / pc[3 + a, 3 + a]
+    low = np.empty((3, 3))
     scale = 1.0
-    while scale > 1e-3 and not _definite3(s, scale):
-        scale *= 0.5
+    # each pivot at least a millionth of its variance: positive definite, with a margin
+    while scale > 0.0 and not cholesky(s, low, 0.0, 1e-6, False):
+        scale = 0.5 * scale if scale > 2e-3 else 0.0
+        for a in range(3):
+            for b in range(3):
+                if a != b:
+                    s[a, b] = pc[a, b] * scale
     if scale == 1.0:
         return
-    if scale <= 1e-3:
-        scale = 0.0
     for a in range(3):
         for b in range(3):
             if a != b:
                 pc[a, b] *= scale
-
-
-@njit(cache=True)
-def _definite3(s, scale):
-    """Whether the symmetric ``s`` ``(3, 3)``, off-diagonal terms times ``scale``, is
-    positive definite with some margin (Sylvester: every leading minor positive)."""
-    a, b, c = s[0, 0], s[1, 1], s[2, 2]
-    ab, ac, bc = scale * s[0, 1], scale * s[0, 2], scale * s[1, 2]
-    if not a > 0.0 or not a * b - ab * ab > 1e-6 * a * b:
-        return False
-    det = a * (b * c - bc * bc) - ab * (ab * c - bc * ac) + ac * (ab * bc - b * ac)
-    return det > 1e-9 * a * b * c
 
 
 @njit(cache=True)

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["inverse3", "inverse3_at", "mahalanobis2", "predict", "smooth_previous", "update"]
+__all__ = ["cholesky", "inverse3", "inverse3_at", "mahalanobis2", "predict", "smooth_previous",
+           "update"]
 
 
 @njit(cache=True, inline="always")
@@ -51,6 +52,35 @@ def inverse3_at(stack, n, out):
     return _inverse(stack[n, 0, 0], stack[n, 0, 1], stack[n, 0, 2], stack[n, 1, 0],
                     stack[n, 1, 1], stack[n, 1, 2], stack[n, 2, 0], stack[n, 2, 1],
                     stack[n, 2, 2], out)
+
+
+@njit(cache=True)
+def cholesky(m, low, floor, share, hold):
+    """The lower Cholesky factor of the symmetric ``m``'s leading ``n × n`` block into
+    ``low`` ``(n, n)``, n = ``low.shape[0]``. Every pivot (a diagonal entry of ``low``,
+    squared) must exceed both ``floor`` and ``share`` times its diagonal entry of ``m``;
+    where one does not, ``hold`` sets it to that bound and goes on, else the factorisation
+    stops there. Returns whether every pivot passed: ``m`` is positive definite (with that
+    margin)."""
+    n = low.shape[0]
+    low[:, :] = 0.0
+    passed = True
+    for i in range(n):
+        for j in range(i + 1):
+            total = m[i, j]
+            for k in range(j):
+                total -= low[i, k] * low[j, k]
+            if i != j:
+                low[i, j] = total / low[j, j]
+                continue
+            bound = max(floor, share * m[i, i])
+            if not total > bound:
+                if not hold:
+                    return False
+                passed = False
+                total = bound
+            low[i, i] = np.sqrt(total)
+    return passed
 
 
 @njit(cache=True)
