@@ -42,9 +42,10 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
     from ..io.atomic import output_folder
     from ..io.calibration import write_calibration
     from ..io.native import write_native
-    from ..model.frames import PoseCollector
     from ..sim.simulate import simulate
     from ..sinks.csv import CsvSink
+    from ..sinks.memory import MemorySink
+    from ..sinks.tee import TeeSink
 
     output_folder(output, "the demo")
     os.makedirs(output, exist_ok=True)
@@ -61,11 +62,12 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
     warm_up(default, particle, note=compile_note)
     fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
                   recording.calibration, default)
-    chunks = list(fuser.chunks(recording))  # kept for fused.csv, which carries the spreads
-    collector = PoseCollector(fuser.skeleton)
-    for chunk in chunks:
-        collector.add(chunk)
-    fused = collector.sequence()
+    memory = MemorySink()  # and fused.csv beside it, with the spreads a PoseSequence lacks
+    with TeeSink(CsvSink(os.path.join(output, "fused.csv")), memory) as sink:
+        sink.open(fuser.skeleton)
+        for chunk in fuser.chunks(recording):
+            sink.write_chunk(chunk)
+    fused = memory.sequence()
     estimates = {f"skelfuse ({default.rule.rule}, Kalman CV)": fused}
     candidates = baselines(recording)
     estimates.update(candidates)
@@ -80,11 +82,6 @@ def run_demo(output: str | os.PathLike[str], *, seed: int = 0,
         recording, config=particle)
     rows = {name: evaluate(sequence, truth) for name, sequence in estimates.items()}
 
-    fused_csv = os.path.join(output, "fused.csv")
-    with CsvSink(fused_csv) as sink:
-        sink.open(fused.skeleton)
-        for chunk in chunks:
-            sink.write_chunk(chunk)
     best = next(name for name in rows if name.startswith("best camera"))
     figure_rows = {name: rows[name] for name in (next(iter(rows)), best, "naive average",
                                                  "thesis: extended-best-camera, Kalman CV")}
