@@ -93,6 +93,18 @@ def limb_spread(positions: np.ndarray, skeleton) -> float:
     return float(np.nanmedian(np.nanstd(limb_lengths(positions, skeleton), axis=0)))
 
 
+def framesets(recording):
+    """Each tick of ``recording`` as ``Fuser.step`` takes it: ``(time, {camera: frame})``,
+    in tick order (the offline tick grid, calibrated clock offsets applied)."""
+    from skelfuse.fusion.observe import CameraFrame, frames_from_recording
+
+    raw = frames_from_recording(recording, recording.calibration)
+    for k, time in enumerate(raw.tick_times):
+        yield float(time), {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
+                                              raw.body_ids[c][k])
+                            for c, name in enumerate(raw.cameras)}
+
+
 # ----- the fusion kernels, compiled once per session --------------------------------------
 #
 # One child process compiles the Kalman and particle kernels into numba's on-disk cache

@@ -147,6 +147,7 @@ def test_the_smoother_steps_over_a_covariance_that_is_not_one():
     """One joint over three ticks, moving 1 m/s: the smoother pulls tick 0 towards what
     follows when the covariances are sound, and leaves it at its filtered state where the
     prediction's covariance is not positive definite (its gain would amplify)."""
+    from skelfuse.fusion.kernel.kalman import predict
     from skelfuse.fusion.offline import rts_pass
 
     dt = 1 / 30
@@ -158,9 +159,9 @@ def test_the_smoother_steps_over_a_covariance_that_is_not_one():
     ps_f = np.broadcast_to(np.diag([1e-4] * 3 + [1e-2] * 3), (3, 1, 1, 6, 6)).copy()
     xs_p = np.einsum("ab,kb->ka", f, xs_f[:, 0, 0])[:, None, None]
     xs_p = np.roll(xs_p, 1, axis=0)  # the prediction of tick k from tick k - 1
-    q = np.block([[dt ** 3 / 3 * np.eye(3), dt ** 2 / 2 * np.eye(3)],
-                  [dt ** 2 / 2 * np.eye(3), dt * np.eye(3)]])  # white acceleration, 1 m²/s³
-    ps_p = np.broadcast_to(f @ ps_f[0, 0, 0] @ f.T + q, (3, 1, 1, 6, 6)).copy()
+    predicted = ps_f[0, 0, 0].copy()
+    predict(np.zeros(6), predicted, dt, 1.0, False)  # the kernel's own prediction
+    ps_p = np.broadcast_to(predicted, (3, 1, 1, 6, 6)).copy()
     dts = np.full((3, 1), dt)
     ids = np.zeros((3, 1), np.int64)
     ok = np.ones((3, 1, 1), bool)

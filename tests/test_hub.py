@@ -10,6 +10,7 @@ from collections import deque
 
 import numpy as np
 
+from conftest import framesets
 from skelfuse.live.hub import Hub, HubOptions
 from skelfuse.live.node import replay
 from skelfuse.live.transport import Found
@@ -232,27 +233,24 @@ def test_a_person_the_filter_only_predicts_is_not_counted_as_seen():
     up to ``filter.max_prediction``, so the fused output still carries them for a while,
     but the hub's people count, which rests on ``Fuser.people_seen``, drops to 0 at once."""
     from skelfuse.fusion.fuser import Fuser
-    from skelfuse.fusion.observe import CameraFrame, frames_from_recording
     from skelfuse.sim.simulate import simulate
 
     recording = simulate("cmu_131_01", "front-3", seed=0).recording
-    raw = frames_from_recording(recording, recording.calibration)
     fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
                   recording.calibration)
-    period = float(np.median(np.diff(raw.tick_times)))
-    gone = raw.tick_times.size // 2
+    ticks = list(framesets(recording))
+    period = float(np.median(np.diff([tick for tick, _ in ticks])))
+    gone = len(ticks) // 2
+    left = ticks[gone][0]  # the cameras report nobody from then on
     present, seen, times = [], [], []
-    for k, tick in enumerate(raw.tick_times):
-        frameset = {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
-                                      raw.body_ids[c][k]) if k < gone else None
-                    for c, name in enumerate(raw.cameras)}
-        frame = fuser.step(tick, frameset)
+    for k, (tick, frameset) in enumerate(ticks):
+        frame = fuser.step(tick, frameset if k < gone else dict.fromkeys(frameset))
         if frame is not None:
             present.append(int(np.isfinite(frame.positions).any(axis=(1, 2)).sum()))
             seen.append(fuser.people_seen(frame.time - period / 2))
             times.append(frame.time)
     present, seen, times = np.array(present), np.array(seen), np.array(times)
-    before, after = times < raw.tick_times[gone] - period / 2, times > raw.tick_times[gone]
+    before, after = times < left - period / 2, times > left
     assert np.all(present[before] == 1) and np.all(seen[before] == 1)
     coasting = after & (present == 1)  # predicted, within filter.max_prediction (0.5 s)
     assert 3 <= coasting.sum() <= 0.5 / period, coasting.sum()

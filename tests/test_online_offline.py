@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import framesets
 from skelfuse.fusion.config import FusionConfig
 from skelfuse.fusion.fuser import Fuser
 from skelfuse.fusion.observe import CameraFrame, frames_from_recording
@@ -39,14 +40,8 @@ def raw_ticks(recording) -> np.ndarray:
 
 def _stepped(fuser: Fuser, recording) -> tuple[list, object]:
     """Every fused frame a session of steps returns, gathered as ``run`` gathers chunks."""
-    raw = frames_from_recording(recording, recording.calibration)
     collector = PoseCollector(fuser.skeleton)
-    frames = []
-    for k, time in enumerate(raw.tick_times):
-        frameset = {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
-                                      raw.body_ids[c][k])
-                    for c, name in enumerate(raw.cameras)}
-        frames.append(fuser.step(time, frameset))
+    frames = [fuser.step(time, frameset) for time, frameset in framesets(recording)]
     while (last := fuser.flush()) is not None:  # the ticks held for the lag
         frames.append(last)
     frames.append(None)
@@ -105,14 +100,6 @@ RETUNES = {
 }
 
 
-def _framesets(recording):
-    raw = frames_from_recording(recording, recording.calibration)
-    for k, time in enumerate(raw.tick_times):
-        yield time, {name: CameraFrame(raw.positions[c][k], raw.states[c][k],
-                                       raw.body_ids[c][k])
-                     for c, name in enumerate(raw.cameras)}
-
-
 @pytest.mark.parametrize("change", list(RETUNES))
 def test_a_retuned_fuser_keeps_its_people_without_a_jump(thesis90, change):
     """Mid-stream, ``set_config`` changes the parameters: from then on the output follows
@@ -121,7 +108,7 @@ def test_a_retuned_fuser_keeps_its_people_without_a_jump(thesis90, change):
     config = FusionConfig().with_changes(filter={"fixed_lag": 0})
     steady = Fuser(cameras, skeletons, thesis90.calibration, config)
     retuned = Fuser(cameras, skeletons, thesis90.calibration, config)
-    ticks = list(_framesets(thesis90))
+    ticks = list(framesets(thesis90))
     switch = len(ticks) // 2
     before, after = [], []
     for k, (time, frameset) in enumerate(ticks):
@@ -152,7 +139,7 @@ def test_a_retune_changes_what_follows(thesis90):
     config = FusionConfig().with_changes(filter={"fixed_lag": 0})
     retuned = Fuser(cameras, skeletons, thesis90.calibration, config)
     steady = Fuser(cameras, skeletons, thesis90.calibration, config)
-    ticks = list(_framesets(thesis90))
+    ticks = list(framesets(thesis90))
     switch = len(ticks) // 3
     differ = False
     for k, (time, frameset) in enumerate(ticks):
