@@ -141,10 +141,21 @@ def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[Fused
     kept: list[FusedChunk] = []
     for chunk in fuse_pass(counted(0)):
         learned.see(kernel_state())
-        if keep:  # (a copy: a one-tick block's output buffers are reused)
-            kept.append(chunk.copy())
+        if keep:
+            kept.append(_slots_in_use(chunk))
     learned.see(kernel_state())
     lengths = learned.lengths()
     second = kept if keep else fuse_pass(counted(ticks))
     for chunk in second:
         yield hold_to_recording_lengths(chunk, lengths, skeleton, constraints)
+
+
+def _slots_in_use(chunk: FusedChunk) -> FusedChunk:
+    """A copy of ``chunk`` (a one-tick block's output buffers are reused) with only the
+    person slots someone holds in it: the tick loop has a slot for every person it could
+    follow (``association.max_people``), and one person in six slots would keep six times
+    the memory. Sinks and collectors go by person id, so the slots' numbering is free."""
+    used = np.flatnonzero((chunk.ids >= 0).any(axis=0))
+    return FusedChunk(chunk.times.copy(), chunk.positions[:, used], chunk.ids[:, used],
+                      None if chunk.spreads is None else chunk.spreads[:, used])
+
