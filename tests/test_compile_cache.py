@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numba
 import pytest
 
 from skelfuse.fusion.kernel import cache
@@ -105,8 +106,10 @@ def test_an_edit_to_a_helper_reaches_its_cached_caller_in_another_file(tmp_path,
             cache.source_digest(cache.compiled_sources(folders[name]))], name
 
 
-def test_a_cache_folder_whose_stamp_cannot_be_written_is_a_warning_not_a_failure(tmp_path,
-                                                                                 caplog):
+def test_a_cache_folder_whose_stamp_cannot_be_written_is_a_warning_not_a_failure(
+        tmp_path, caplog, monkeypatch):
+    # beside the sources, also when the suite runs with NUMBA_CACHE_DIR set
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
     folder = _package(tmp_path, "stuckpkg", guarded=False)
     pycache = folder / "__pycache__"
     pycache.mkdir()
