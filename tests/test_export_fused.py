@@ -4,6 +4,7 @@ the rotations of a fused person return its joints but for the stretch of its bon
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from conftest import simulate_folder
 from skelfuse.commands.main import main
@@ -81,3 +82,63 @@ def test_a_fused_recording_exported_as_c3d_has_the_fusions_uncertainty_as_residu
         estimated = np.isfinite(chunk.positions).all(axis=-1) & occupied[..., None]
         assert chunk.spreads is not None
         assert (np.isfinite(chunk.spreads) == estimated).all()
+
+
+def test_fuse_writes_a_skf_of_the_fused_people_with_their_calibration(tmp_path_factory,
+                                                                      tmp_path):
+    """``fuse -o OUT.skf``: the people of the CSV run at full precision, the calibration they
+    are in kept with them, and the file read back as an estimate (eval, export)."""
+    from skelfuse.evaluation.report import read_estimate
+    from skelfuse.io import read_file
+
+    sim = simulate_folder(tmp_path_factory, "thesis-90", "--export", "csv")
+    recording = str(sim / "recording.skf")
+    assert main(["fuse", recording, "-o", str(tmp_path / "fused.csv")]) == 0
+    assert main(["fuse", recording, "-o", str(tmp_path / "fused.skf")]) == 0
+    from_csv, from_skf = (read_estimate(tmp_path / name) for name in ("fused.csv", "fused.skf"))
+    np.testing.assert_array_equal(from_csv.timestamps.round(6), from_skf.timestamps.round(6))
+    np.testing.assert_allclose(from_skf.positions, from_csv.positions, atol=1e-6)
+    assert np.isnan(from_skf.positions).sum() == np.isnan(from_csv.positions).sum()
+    stored = read_file(tmp_path / "fused.skf")
+    assert not stored.cameras and stored.metadata["poses"] == "fused"
+    truth_rig = read_file(recording).calibration
+    assert stored.calibration is not None
+    assert list(stored.calibration.cameras) == list(truth_rig.cameras)
+    for name, camera in truth_rig.cameras.items():
+        np.testing.assert_allclose(stored.calibration.cameras[name].world_from_camera,
+                                   camera.world_from_camera)
+    assert main(["eval", str(tmp_path / "fused.skf"), "--truth", recording]) == 0
+    assert main(["export", str(tmp_path / "fused.skf"), "-o", str(tmp_path / "f.trc")]) == 0
+
+
+def test_a_fused_csv_exported_as_c3d_keeps_its_spreads_as_residuals(tmp_path_factory,
+                                                                    tmp_path):
+    """The fused CSV's ``spread`` column is read back: exported from the CSV, a C3D has the
+    residuals it has when the recording is fused in the export (to the CSV's micrometre)."""
+    import ezc3d
+
+    sim = simulate_folder(tmp_path_factory, "thesis-90", "--export", "csv")
+    recording = str(sim / "recording.skf")
+    assert main(["fuse", recording, "-o", str(tmp_path / "fused.csv")]) == 0
+    assert main(["export", str(tmp_path / "fused.csv"), "-o", str(tmp_path / "a.c3d")]) == 0
+    assert main(["export", recording, "-o", str(tmp_path / "b.c3d")]) == 0
+    from_csv, direct = (ezc3d.c3d(str(tmp_path / name))["data"]["meta_points"]["residuals"][0]
+                        for name in ("a.c3d", "b.c3d"))
+    assert from_csv.shape == direct.shape and (from_csv > 0).any()
+    # C3D stores residuals in whole units of its scale (1 mm here): the CSV's micrometres
+    # round the same way but where a value sits on a half
+    np.testing.assert_allclose(from_csv, direct, atol=1.0)
+    assert np.mean(from_csv == direct) > 0.99
+
+
+@pytest.mark.parametrize("spread, message", [
+    ("abc", "spread 'abc' is not a number"), ("-0.01", "spread '-0.01' is negative"),
+    ("nan", "spread 'nan' is not a finite number")])
+def test_a_bad_spread_in_a_fused_csv_is_one_clear_error(tmp_path, capsys, spread, message):
+    path = tmp_path / "fused.csv"
+    path.write_text("frame,time,body,joint,x,y,z,spread\n0,0.0,1,SpineBase,0,1,2,0.01\n"
+                    f"0,0.0,1,SpineMid,0,1.2,2,{spread}\n1,0.033,1,SpineBase,0,1,2,\n")
+    assert main(["export", str(path), "-o", str(tmp_path / "f.c3d")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and "fused.csv" in err, err
+    assert "line 3" in err and not (tmp_path / "f.c3d").exists()

@@ -472,6 +472,28 @@ def test_arbitrary_rows_after_a_csv_header_read_or_raise_input_error(tmp_path, h
     read_both(read_csv, path)
 
 
+@fuzz(300)
+@given(body=st.one_of(st.text(max_size=300), csv_like_rows),
+       header=st.sampled_from(["frame,time,body,joint,x,y,z,spread",
+                               "frame,time,body,joint,x,y,z,state,spread"]))
+def test_arbitrary_rows_of_a_fused_csv_read_as_an_estimate_or_raise_input_error(
+        tmp_path, header, body):
+    """A fused CSV with its spread column: read as an estimate, with spreads on its grid
+    (NaN or 0 or more, NaN wherever the estimate has no joint), or one InputError."""
+    from skelfuse.evaluation.report import read_estimate_spreads
+
+    path = tmp_path / "fused.csv"
+    path.write_bytes((header + "\n" + body).encode())
+    got = outcome(read_estimate_spreads, path)
+    if isinstance(got, InputError):
+        return
+    sequence, spreads = got
+    assert spreads.shape == sequence.positions.shape[:-1]
+    known = np.isfinite(spreads)
+    assert (spreads[known] >= 0).all()
+    assert not (known & ~np.isfinite(sequence.positions).all(axis=-1)).any()
+
+
 # --------------------------------------------------------------------------------------
 # 3. Azure Kinect ; CSV, Azure Kinect JSON, Northwestern-UCLA JSON
 

@@ -22,17 +22,20 @@ def report_stream(output: str | None):
     return sys.stderr if output is not None and is_stream(output) else sys.stdout
 
 
-def check_output(output: str, inputs: Sequence[str | None], extension: str, what: str) -> None:
-    """``output`` is not an input and, unless it is a stream, ends in ``extension``."""
+def check_output(output: str, inputs: Sequence[str | None], extension: str | tuple[str, ...],
+                 what: str) -> None:
+    """``output`` is not an input and, unless it is a stream, ends in ``extension`` (or in
+    one of several)."""
     import os
 
     from ..errors import InputError
     from ..io.atomic import is_stream, refuse_inputs
 
     refuse_inputs(output, inputs)
-    if not is_stream(output) and os.path.splitext(output)[1].lower() != extension:
-        raise InputError(f"{what}: name the output {extension} (or use - for standard output)",
-                         output)
+    allowed = (extension,) if isinstance(extension, str) else extension
+    if not is_stream(output) and os.path.splitext(output)[1].lower() not in allowed:
+        raise InputError(f"{what}: name the output {' or '.join(allowed)} (or use - for "
+                         "standard output)", output)
 
 
 def read_options(args: argparse.Namespace) -> dict:

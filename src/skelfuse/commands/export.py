@@ -42,9 +42,10 @@ def run(args: argparse.Namespace) -> int:
     sink = ExportSink(args.output, person=args.person, units=args.units,
                       prepare=(lambda: warm_animation("export")) if bvh else None)
     if len(args.inputs) == 1 and _estimate(args.inputs[0]):
-        from ..evaluation.report import read_estimate
+        from ..evaluation.report import read_estimate_spreads
 
-        sink.write_sequence(read_estimate(args.inputs[0]))
+        sequence, spreads = read_estimate_spreads(args.inputs[0])  # a C3D's residuals
+        sink.write_sequence(sequence, spreads=spreads)
     elif len(args.inputs) == 1 and is_live_recording(args.inputs[0]):
         from ..io.live_file import read_live
         from ..live.replay import replay_to, stored_config

@@ -85,8 +85,8 @@ def fusion_config(args: argparse.Namespace, base: FusionConfig | None = None):
 def run(args: argparse.Namespace) -> int:
     from .compiling import CompileNote
 
-    check_output(args.output, [*args.inputs, args.calibration, args.config], ".csv",
-                  "fuse writes the fused-skeleton CSV")
+    check_output(args.output, [*args.inputs, args.calibration, args.config], (".csv", ".skf"),
+                 "fuse writes the fused-skeleton CSV or a .skf recording of the fused people")
     if len(args.inputs) == 1 and is_live_recording(args.inputs[0]):
         return _run_live(args)
     config = fusion_config(args)

@@ -478,8 +478,9 @@ def build_parser() -> argparse.ArgumentParser:
         "calibration is used, or one is computed from the skeletons.",
     )
     fuse.add_argument("inputs", nargs="+", metavar="INPUT", help=INPUT_HELP)
-    fuse.add_argument("-o", "--output", required=True, metavar="OUT.csv",
-                      help="the fused CSV (- for standard output)")
+    fuse.add_argument("-o", "--output", required=True, metavar="OUT.csv|OUT.skf",
+                      help="the fused CSV (- for standard output), or a .skf recording of "
+                           "the fused people at full precision, with their calibration")
     fuse.add_argument("--calibration", metavar="CALIB.json")
     _fusion_flags(fuse)
     fuse.add_argument("--smooth", action="store_true",

@@ -23,7 +23,8 @@ from ..model.calibration import CameraCalibration
 from ..model.recording import MAX_RANGE_M, STATE_INFERRED, CameraStream, PoseSequence
 from .metrics import Evaluation, check_pose_sequence, evaluate
 
-__all__ = ["evaluate_files", "format_table", "pose_sequence_from_stream", "read_estimate"]
+__all__ = ["evaluate_files", "format_table", "pose_sequence_from_stream", "read_estimate",
+           "read_estimate_spreads"]
 
 # (heading, unit, attribute, scale, decimals)
 _COLUMNS = (
@@ -93,13 +94,9 @@ def pose_sequence_from_stream(
         ``(T, P, J, 3)`` metres, world frame, ``P`` the distinct body ids in increasing order;
         NaN where a person or joint is absent. Timestamps on the world clock.
     """
-    ids = np.unique(stream.body_ids[stream.present])
-    frame, slot = np.nonzero(stream.present)
-    person = np.searchsorted(ids, stream.body_ids[frame, slot])
-    positions = np.full((stream.n_frames, ids.size, stream.n_joints, 3), np.nan)
-    values = stream.positions[frame, slot]  # (N, J, 3)
-    values[stream.states[frame, slot] < STATE_INFERRED] = np.nan
-    positions[frame, person] = values
+    values = stream.positions.copy()
+    values[stream.states < STATE_INFERRED] = np.nan
+    ids, positions = _by_person(stream, values)
     times = stream.timestamps
     if calibration is not None:
         positions = calibration.to_world(positions)
@@ -107,36 +104,46 @@ def pose_sequence_from_stream(
     return PoseSequence(times, positions, ids, stream.skeleton)
 
 
-def _single_camera_csv(path: str, read_csv):
-    """The CSV's streams, refusing per-camera observations (a ``camera`` column)."""
-    with open(path, "rb") as f:  # detect_format has already read it, so it opens
-        first = f.readline().decode("utf-8", "replace")
-    columns = [c.strip().lower() for c in first.split(",")]
-    streams = read_csv(path)
-    if "camera" in columns:
-        raise InputError(
-            "per-camera observations (it has a camera column), not fused skeletons: "
-            "fuse them first (skelfuse fuse)", path,
-        )
-    return streams
+def _by_person(stream: CameraStream, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` ``(T, B, J, ...)`` on the stream's body slots, rearranged to one column
+    per distinct body id ``(T, P, J, ...)`` (ids in increasing order, NaN where absent)."""
+    ids = np.unique(stream.body_ids[stream.present])
+    frame, slot = np.nonzero(stream.present)
+    person = np.searchsorted(ids, stream.body_ids[frame, slot])
+    out = np.full((stream.n_frames, ids.size, *values.shape[2:]), np.nan)
+    out[frame, person] = values[frame, slot]
+    return ids, out
 
 
 def read_estimate(path: str | PathLike[str]) -> PoseSequence:
     """Read a fused estimate: a fused CSV, or a native recording of one stream.
 
     A fused CSV (``frame,time,body,joint,x,y,z``, world frame, ``body`` the person id) is
-    read with :func:`skelfuse.io.csv.read_csv`. A native recording must hold one camera
-    stream (world frame, or mapped there by the recording's calibration) or, with no
+    read with :func:`skelfuse.io.csv.read_fused_csv`. A native recording must hold one
+    camera stream (world frame, or mapped there by the recording's calibration) or, with no
     cameras, its poses alone.
     """
+    return read_estimate_spreads(path)[0]
+
+
+def read_estimate_spreads(path: str | PathLike[str]
+                          ) -> tuple[PoseSequence, np.ndarray | None]:
+    """:func:`read_estimate`, and the joints' spreads where the file has them (a fused
+    CSV's ``spread`` column): ``(T, P, J)`` metres on the estimate's frames and people,
+    NaN where unknown; None when the file holds none."""
     from ..io import detect_format, read_file
-    from ..io.csv import read_csv
+    from ..io.csv import read_fused_csv
 
     path = fspath(path)
     fmt = detect_format(path)
     if fmt == "csv":
-        (stream,) = _single_camera_csv(path, read_csv)
-        return pose_sequence_from_stream(stream)
+        stream, spreads = read_fused_csv(path)
+        sequence = pose_sequence_from_stream(stream)
+        if spreads is None:
+            return sequence, None
+        spreads = _by_person(stream, spreads)[1]
+        spreads[~np.isfinite(sequence.positions).all(axis=-1)] = np.nan  # no joint, no spread
+        return sequence, spreads
     if fmt != "native":
         raise InputError(
             "not a fused estimate: expected a fused CSV (frame,time,body,joint,x,y,z) or a "
@@ -148,9 +155,9 @@ def read_estimate(path: str | PathLike[str]) -> PoseSequence:
         calibration = None
         if recording.calibration is not None:
             calibration = recording.calibration.camera(stream.name, path)
-        return pose_sequence_from_stream(stream, calibration)
+        return pose_sequence_from_stream(stream, calibration), None
     if not recording.cameras and recording.truth is not None:
-        return recording.truth
+        return recording.truth, None
     raise InputError(
         f"holds {len(recording.cameras)} camera streams: an estimate is one stream of fused "
         "skeletons", path,

@@ -61,6 +61,27 @@ def read_csv(path: str | PathLike[str], name: str | None = None) -> list[CameraS
         frames that have rows, the skeleton the one whose joint names the file uses.
     """
     path = fspath(path)
+    rows = _read_rows(path)
+    names = rows.camera_names(path)
+    if name is not None and len(names) != 1:
+        raise InputError(f"NAME=PATH names one camera, but the file holds {len(names)}", path)
+    return [build_stream(name if name is not None else camera, rows.of(camera), path)
+            for camera in names]
+
+
+def read_fused_csv(path: str | PathLike[str]) -> tuple[CameraStream, np.ndarray | None]:
+    """A fused CSV (no ``camera`` column) as one stream whose body ids are the person ids,
+    and its ``spread`` column on the stream's grid: ``(T, B, J)`` metres, NaN where the
+    field is empty or there is no row; None when the file has no such column."""
+    path = fspath(path)
+    rows = _read_rows(path)
+    if rows.cameras is not None:
+        raise InputError("per-camera observations (it has a camera column), not fused "
+                         "skeletons: fuse them first (skelfuse fuse)", path)
+    return _build(Path(path).stem, rows, path, None)
+
+
+def _read_rows(path: str) -> Rows:
     try:
         text = Path(path).read_bytes().decode("utf-8-sig")
     except OSError as error:
@@ -74,11 +95,7 @@ def read_csv(path: str | PathLike[str], name: str | None = None) -> list[CameraS
     rows = parse_rows(lines[1:], 2, header, path)
     if rows is None:
         raise InputError("no rows after the header: the recording is empty", path)
-    names = rows.camera_names(path)
-    if name is not None and len(names) != 1:
-        raise InputError(f"NAME=PATH names one camera, but the file holds {len(names)}", path)
-    return [build_stream(name if name is not None else camera, rows.of(camera), path)
-            for camera in names]
+    return rows
 
 
 def split_lines(text: str) -> list[str]:
@@ -99,6 +116,7 @@ class Header:
     n_columns: int
     camera: int | None  # the camera column, if any
     state: int | None  # the state column, if any
+    spread: int | None = None  # the spread column of a fused CSV, if any
 
 
 def parse_header(line: str, path: str) -> Header:
@@ -109,8 +127,10 @@ def parse_header(line: str, path: str) -> Header:
         )
     if len(set(columns)) != len(columns):
         raise InputError("the header names a column twice", path, line=1)
-    return Header(len(columns), columns.index("camera") if "camera" in columns else None,
-                  columns.index("state") if "state" in columns else None)
+    def where(name: str) -> int | None:
+        return columns.index(name) if name in columns else None
+
+    return Header(len(columns), where("camera"), where("state"), where("spread"))
 
 
 @dataclass
@@ -125,6 +145,7 @@ class Rows:
     states: np.ndarray  # (R,) int64
     cameras: np.ndarray | None  # (R,) str, or None without a camera column
     lines: np.ndarray  # (R,) 1-based line numbers
+    spreads: np.ndarray | None = None  # (R,) metres, NaN where empty; None without the column
 
     def camera_names(self, path: str) -> list[str]:
         """Camera names in order of first appearance (the file's stem without a column)."""
@@ -141,7 +162,8 @@ class Rows:
             select = self.cameras == camera
         return Rows(self.frames[select], self.times[select], self.bodies[select],
                     self.joints[select], self.xyz[select], self.states[select],
-                    None if self.cameras is None else self.cameras[select], self.lines[select])
+                    None if self.cameras is None else self.cameras[select], self.lines[select],
+                    None if self.spreads is None else self.spreads[select])
 
 
 def parse_rows(lines: Sequence[str], first_line: int, header: Header, path: str) -> Rows | None:
@@ -189,7 +211,26 @@ def parse_rows(lines: Sequence[str], first_line: int, header: Header, path: str)
         if (cameras == "").any():
             k = int(np.flatnonzero(cameras == "")[0])
             raise InputError("empty camera name", path, line=int(lines_arr[k]))
-    return Rows(frames, times, bodies, joints, xyz, states, cameras, lines_arr)
+    spreads = None
+    if header.spread is not None:
+        spreads = _spread_column(cols[header.spread], lines_arr, path)
+    return Rows(frames, times, bodies, joints, xyz, states, cameras, lines_arr, spreads)
+
+
+def _spread_column(values: Sequence[str], lines: np.ndarray, path: str) -> np.ndarray:
+    """A fused CSV's ``spread`` column: metres, 0 or more; an empty field (no uncertainty
+    known) is NaN."""
+    stripped = [v.strip() for v in values]
+    empty = np.array([not v for v in stripped], dtype=bool)
+    out = np.full(len(stripped), np.nan)
+    if (~empty).any():
+        keep = np.flatnonzero(~empty)
+        out[keep] = _column([stripped[k] for k in keep], np.float64, "spread", lines[keep],
+                            path)
+    if (out < 0).any():
+        k = int(np.flatnonzero(out < 0)[0])
+        raise InputError(f"spread {stripped[k]!r} is negative", path, line=int(lines[k]))
+    return out
 
 
 def _column(values: Sequence[str], dtype, what: str, lines: np.ndarray, path: str) -> np.ndarray:
@@ -212,6 +253,13 @@ def build_stream(name: str, rows: Rows, path: str,
                  skeleton: SkeletonDefinition | None = None) -> CameraStream:
     """One camera's rows as a checked :class:`CameraStream` (slots in order of first
     appearance); ``skeleton`` is the one its joint names fit, unless given."""
+    return _build(name, rows, path, skeleton)[0]
+
+
+def _build(name: str, rows: Rows, path: str, skeleton: SkeletonDefinition | None
+           ) -> tuple[CameraStream, np.ndarray | None]:
+    """:func:`build_stream`, and the rows' spreads on the stream's grid ``(T, B, J)``
+    metres (NaN where none; None without a spread column)."""
     frames, times, bodies, joints = rows.frames, rows.times, rows.bodies, rows.joints
     xyz, states, lines = rows.xyz, rows.states, rows.lines
     joint_names, joint_first = np.unique(joints, return_index=True)
@@ -270,6 +318,10 @@ def build_stream(name: str, rows: Rows, path: str,
     state_array = np.zeros((n_frames, n_slots, skeleton.n_joints), dtype=np.uint8)
     positions.reshape(-1, 3)[flat] = xyz
     state_array.reshape(-1)[flat] = states
+    spreads = None
+    if rows.spreads is not None:
+        spreads = np.full((n_frames, n_slots, skeleton.n_joints), np.nan)
+        spreads.reshape(-1)[flat] = rows.spreads
     stream = CameraStream(
         name=name,
         skeleton=skeleton,
@@ -280,7 +332,7 @@ def build_stream(name: str, rows: Rows, path: str,
         source_format="csv",
         metadata={"path": path},
     )
-    return stream.validate(path)
+    return stream.validate(path), spreads
 
 
 def skeleton_of(joint_names: Sequence[str], first_lines: Sequence[int], path: str

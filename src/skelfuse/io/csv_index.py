@@ -203,9 +203,9 @@ def _take(state: _Camera, camera: str, rows: Rows | None, spans, path: str, max_
 def _concat(a: Rows, b: Rows) -> Rows:
     return Rows(*(None if x is None else np.concatenate([x, y]) for x, y in
                   zip((a.frames, a.times, a.bodies, a.joints, a.xyz, a.states, a.cameras,
-                       a.lines),
+                       a.lines, a.spreads),
                       (b.frames, b.times, b.bodies, b.joints, b.xyz, b.states, b.cameras,
-                       b.lines), strict=True)))
+                       b.lines, b.spreads), strict=True)))
 
 
 def _source(name: str, file_camera: str, state: _Camera, path: str, header,

@@ -99,14 +99,14 @@ def _stepped(data: LiveData, fuser, retuned: bool) -> Iterator[FusedFrame]:
 def replay_to(source: LiveData | str | PathLike[str], output: str | PathLike[str],
               config: FusionConfig | None = None, *,
               calibration: Calibration | None = None, retuned: bool | None = None) -> Tally:
-    """Write the replay to the sink ``output`` names (a fused CSV), one frame at a time,
-    as the hub's sink was written: the same bytes. ``retuned``: apply the recorded changes
-    of the configuration at their ticks (default: when ``config`` is None). Returns the
-    counts."""
+    """Write the replay to the sink ``output`` names (a fused CSV, or a ``.skf`` of the
+    fused people), one frame at a time, as the hub's sink was written: the same bytes.
+    ``retuned``: apply the recorded changes of the configuration at their ticks (default:
+    when ``config`` is None). Returns the counts."""
     data = _data(source)
     fuser = replay_fuser(data, config, calibration)  # a bad configuration fails before the sink
     tally = Tally()
-    with open_sink(output, fuser.skeleton) as sink:
+    with open_sink(output, fuser.skeleton, calibration=fuser.calibration) as sink:
         for frame in _stepped(data, fuser, config is None if retuned is None else retuned):
             tally.add(frame)
             sink.write(frame)

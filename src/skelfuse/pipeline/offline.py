@@ -170,7 +170,7 @@ def fuse_files(
     warm = warm_up(fuser.config, note=compile_note)  # compile time stays out of the fusing time
     warmed = time.perf_counter()
     tally = Tally()
-    with open_sink(output, fuser.skeleton) as sink:
+    with open_sink(output, fuser.skeleton, calibration=cal) as sink:
         for chunk in fuser.chunks(source, progress=progress):
             tally.add_chunk(chunk)
             sink.write_chunk(chunk)

@@ -60,6 +60,9 @@ class SinkKind:
     argument:
         What the sink needs after ``NAME:`` (``"PATH"``, ``"PORT"``), or None when it
         takes nothing.
+    keeps_calibration:
+        The sink stores the calibration the people are fused in: ``make`` takes a
+        ``calibration=`` option (:func:`open_sink` gives it one when told the calibration).
     """
 
     name: str
@@ -67,6 +70,7 @@ class SinkKind:
     extensions: tuple[str, ...]
     make: Callable[..., Sink]
     argument: str | None = None
+    keeps_calibration: bool = False
 
     @property
     def usage(self) -> str:
@@ -116,9 +120,11 @@ def resolve_sink(target: str | PathLike[str]) -> tuple[SinkKind, str | None]:
 
 
 def open_sink(target: str | PathLike[str] | Sink, skeleton: SkeletonDefinition, *,
-              rate: float | None = None, **options: Any) -> Sink:
+              rate: float | None = None, calibration: Any = None, **options: Any) -> Sink:
     """The sink ``target`` names (:func:`resolve_sink`), opened for ``skeleton``'s joints
-    at ``rate`` ticks per second; ``options`` go to its maker. Use it as a context
+    at ``rate`` ticks per second; ``options`` go to its maker, and so does ``calibration``
+    (a :class:`~skelfuse.model.calibration.Calibration`, the frame of the fused people)
+    where the sink keeps one (:attr:`SinkKind.keeps_calibration`). Use it as a context
     manager, so that an error inside the block leaves no partial output::
 
         with open_sink("fused.csv", fuser.skeleton) as sink:
@@ -129,6 +135,8 @@ def open_sink(target: str | PathLike[str] | Sink, skeleton: SkeletonDefinition, 
         sink = target
     else:
         kind, argument = resolve_sink(target)
+        if kind.keeps_calibration and calibration is not None:
+            options["calibration"] = calibration
         sink = kind.make(**options) if kind.argument is None else kind.make(argument,
                                                                              **options)
     sink.open(skeleton, rate=rate)
@@ -138,7 +146,7 @@ def open_sink(target: str | PathLike[str] | Sink, skeleton: SkeletonDefinition, 
 register_sink(SinkKind("csv", "fused-skeleton CSV (frame,time,body,joint,x,y,z,spread)", (".csv",),
                        CsvSink, argument="PATH"))
 register_sink(SinkKind("skf", "skelfuse recording of the fused people (no cameras)", (".skf",),
-                       SkfSink, argument="PATH"))
+                       SkfSink, argument="PATH", keeps_calibration=True))
 register_sink(SinkKind("memory", "in memory, as one PoseSequence", (), MemorySink))
 register_sink(SinkKind("bvh", "BVH animation, one file per person", (".bvh",), ExportSink,
                        argument="PATH"))
