@@ -67,6 +67,11 @@ def test_steps_give_exactly_what_run_gives(thesis90, kind, lag):
     assert frames[lag] is not None
     held = [frame for frame in frames[len(raw_ticks(thesis90)):] if frame is not None]
     assert len(held) == lag  # flush hands over every tick held, one per call
+    assert fuser.flush() is None and fuser.flush_all() == []
+    fuser.reset()  # flush_all hands over the same ticks at once
+    steps = [fuser.step(time, frameset) for time, frameset in framesets(thesis90)]
+    assert [f.time for f in fuser.flush_all()] == [f.time for f in held]
+    assert [f is None for f in steps] == [f is None for f in frames[:len(steps)]]
     np.testing.assert_array_equal(online.timestamps, offline.timestamps)
     np.testing.assert_array_equal(online.person_ids, offline.person_ids)
     np.testing.assert_array_equal(online.positions, offline.positions)

@@ -232,9 +232,7 @@ class Fuser:
         if self._sync is not None:
             frames = self._fuse_due(self._sync.flush())
             self._sync = None
-        while (last := self.flush()) is not None:
-            frames.append(last)
-        return frames
+        return frames + self.flush_all()
 
     def _fuse_due(self, ticks) -> list[FusedFrame]:
         """Step through the synchroniser's ``(time, frameset)`` ticks; the final frames."""
@@ -249,6 +247,13 @@ class Fuser:
             self._flushed = [_frame(chunk) for chunk in self._online.flush()]
             self._online = PostProcess(self.config, self.skeleton, smooth=False)
         return self._flushed.pop(0) if self._flushed else None
+
+    def flush_all(self) -> list[FusedFrame]:
+        """Every tick still held for the fixed lag, in order (:meth:`flush` until None)."""
+        frames = []
+        while (frame := self.flush()) is not None:
+            frames.append(frame)
+        return frames
 
     # ----- offline ----------------------------------------------------------------------
     def run(self, recording: Recording | RecordingSource, *, progress=None) -> PoseSequence:

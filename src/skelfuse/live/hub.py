@@ -243,7 +243,7 @@ class Hub:
                 time.sleep(POLL)
             if self.sync is not None:
                 self._fuse(self.sync.flush())
-                while (final := self.fuser.flush()) is not None:
+                for final in self.fuser.flush_all():
                     self._publish(final)
         except BaseException as stopped:
             error = stopped

@@ -92,8 +92,7 @@ def _stepped(data: LiveData, fuser, retuned: bool) -> Iterator[FusedFrame]:
         frame = fuser.step(time, frameset)
         if frame is not None:
             yield frame
-    while (last := fuser.flush()) is not None:
-        yield last
+    yield from fuser.flush_all()
 
 
 def replay_to(source: LiveData | str | PathLike[str], output: str | PathLike[str],

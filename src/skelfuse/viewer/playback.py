@@ -283,10 +283,7 @@ class Player:
         """Fuse the next block of ticks (up to a checkpoint or a change); ticks taken."""
         start = self._next
         if start >= len(self):  # every tick is in: the one held for the lag comes out
-            final = []
-            while (frame := self.fuser.flush()) is not None:
-                final.append(frame)
-            self._store(final)
+            self._store(self.fuser.flush_all())
             self._done = len(self)
             return 1
         if start in self._changes:
