@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -177,3 +179,43 @@ def test_the_smoother_steps_over_a_covariance_that_is_not_one():
     broken[1, 0, 0, 0, 1] = broken[1, 0, 0, 1, 0] = 2 * broken[1, 0, 0, 0, 0]  # |ρ| = 2
     assert np.linalg.eigvalsh(broken[1, 0, 0]).min() < 0
     assert smoothed(broken) == xs_f[0, 0, 0, 0]  # the filtered state stands
+
+
+def _mirrored_frames(recording, config) -> tuple[int, float]:
+    """Frames whose estimate is nearer the truth mirrored than the truth (one person), and
+    the worst frame's mean error against whichever of the two it is nearer (m)."""
+    from skelfuse.sync.match import match_frames, take_frames
+
+    fused = fuse_recording(recording, config=config)
+    index = match_frames(fused.timestamps, recording.truth.timestamps)
+    estimate = take_frames(fused.positions, index)[:, 0]
+    truth = recording.truth.positions[:, 0]
+    mirror = fused.skeleton.mirror
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames before anyone is seen
+        same = np.nanmean(np.linalg.norm(estimate - truth, axis=-1), axis=1)
+        swapped = np.nanmean(np.linalg.norm(estimate - truth[:, mirror], axis=-1), axis=1)
+    seen = np.isfinite(same)
+    return int((swapped[seen] < same[seen]).sum()), float(np.fmin(same, swapped)[seen].max())
+
+
+def test_a_person_first_seen_from_behind_is_reported_in_one_labelling():
+    """Kinect v1 on thesis-facing, walking right: the only camera that sees the person at
+    first sees their back, so the estimate starts mirrored until the walk shows which way
+    they face, and is then swapped as a whole. Online, the ticks already reported stay
+    mirrored, and those still held for the lag are swapped with it, so a longer lag reports
+    fewer; offline, a swap while the person is settling reaches back to their start, and no
+    tick is mirrored. No tick is a blend of the two labellings (the one-frame lag smoothed
+    the mirrored tick with the swapped one)."""
+    clip = shared("bvh", "bandai", "dataset-1_walk-right_normal_001.bvh")
+    recording = simulate(str(clip), "thesis-facing", "kinect1", 0).recording
+    running = FusionConfig().with_changes(constraints={"lengths": "running"})
+    online = {lag: _mirrored_frames(recording, running.with_changes(
+        filter={"fixed_lag": lag})) for lag in (0, 1, 3)}
+    assert online[0][0] >= 3  # the take does start mirrored
+    assert online[3][0] < online[1][0] < online[0][0]
+    offline = _mirrored_frames(recording, FusionConfig())
+    smoothed = _mirrored_frames(recording, FusionConfig().with_changes(filter={"smooth": True}))
+    assert offline[0] == 0 and smoothed[0] == 0
+    for count, worst in (*online.values(), offline, smoothed):
+        assert worst < 0.15, (count, worst)

@@ -284,7 +284,8 @@ class LabelConfig:
     walk_smoothing: float = 0.2
     #: A young estimate took its labels from one frame's guess: in its first
     #: ``young_frames`` frames two pieces of evidence turn it, until ``settling_frames`` a
-    #: third of ``flip_after`` (at least 3).
+    #: third of ``flip_after`` (at least 3). Offline, a swap before ``settling_frames``
+    #: reaches back to the person's first frame (:mod:`skelfuse.fusion.flips`).
     young_frames: int = 10
     settling_frames: int = 30
     #: Cameras whose left and right are swapped before anything else (the thesis's manual

@@ -25,7 +25,24 @@ from ..model.frames import FusedChunk
 from ..model.skeletons import SkeletonDefinition
 from .observe import drop_impossible
 
-__all__ = ["DeepLag"]
+__all__ = ["MIRRORED_STATES", "DeepLag", "mirror_before"]
+
+#: The filter states (``stored`` keys) that hold one row per joint: what a flip mirrors.
+MIRRORED_STATES = ("xs_f", "ps_f", "xs_p", "ps_p")
+
+
+def mirror_before(k: int, column: int, ids: np.ndarray, arrays: list[np.ndarray],
+                  mirror: np.ndarray) -> None:
+    """The estimate in ``column`` was found mirrored and swapped as a whole at tick ``k``:
+    swap left and right (in place) in the ticks before it that are still held, back to
+    where the column held someone else. ``ids`` ``(T, S)``; each of ``arrays`` is
+    ``(T, S, J, ...)``, its joints along axis 2; ``mirror`` ``(J,)`` each joint's mirror."""
+    person = ids[k, column]
+    start = k
+    while start > 0 and ids[start - 1, column] == person:
+        start -= 1
+    for values in arrays:
+        values[start:k, column] = values[start:k, column][:, mirror]
 
 
 class DeepLag:
@@ -50,13 +67,17 @@ class DeepLag:
         twin._recent = deque(self._recent)
         return twin
 
-    def push(self, times, out, out_ids, stored, learned) -> Iterator[FusedChunk]:
+    def push(self, times, out, out_ids, stored, learned, flipped=None) -> Iterator[FusedChunk]:
         """Ticks ``times`` ``(K,)`` of the loop's output (``out`` ``(K, S, J, 3)``,
         ``out_ids`` ``(K, S)``), their filter ``stored`` states and the lengths ``learned``
-        ``(S, N)`` after the last of them (one tick per call keeps them exact)."""
+        ``(S, N)`` after the last of them (one tick per call keeps them exact);
+        ``flipped`` ``(K, S)``: the estimates swapped as a whole at each tick (the ticks
+        held before it are swapped with them)."""
         # (views: the tick loop fills new output arrays at every call that keeps its states;
         # the learned lengths are its live state, so they are copied)
         for k in range(len(times)):
+            if flipped is not None and flipped[k].any() and self._recent:
+                self._mirror_held(out_ids[k], np.flatnonzero(flipped[k]))
             states = {key: value[k] for key, value in stored.items()}
             self._recent.append((float(times[k]), out[k], out_ids[k], states,
                                  None if learned is None else learned.copy()))
@@ -66,6 +87,22 @@ class DeepLag:
     def flush(self) -> Iterator[FusedChunk]:
         while self._recent:
             yield self._emit()
+
+    def _mirror_held(self, ids: np.ndarray, columns: np.ndarray) -> None:
+        """Swap left and right in the held ticks of ``columns``' people (``ids`` ``(S,)``,
+        this tick's): new arrays, since :meth:`copy` shares the held ones."""
+        held = list(self._recent)
+        window_ids = np.stack([entry[2] for entry in held] + [ids])
+        positions = np.stack([entry[1] for entry in held])
+        states = {key: np.stack([entry[3][key] for entry in held]) for key in MIRRORED_STATES}
+        for column in columns:
+            mirror_before(len(held), int(column), window_ids,
+                          [positions, *states.values()], self.skeleton.mirror)
+        self._recent = deque(
+            (time, positions[i], entry_ids, {**entry_states,
+                                             **{key: states[key][i] for key in states}},
+             learned)
+            for i, (time, _, entry_ids, entry_states, learned) in enumerate(held))
 
     def _emit(self) -> FusedChunk:
         """The oldest tick held, smoothed with every tick after it, and let go."""

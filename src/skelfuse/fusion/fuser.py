@@ -24,6 +24,7 @@ from ..model.skeletons import SkeletonDefinition, get_skeleton
 from ..sync.synchroniser import Synchroniser
 from . import state
 from .config import FusionConfig
+from .flips import mirror_before_flips, young_flips
 from .lengths import recording_lengths_pass
 from .observe import (
     Observations,
@@ -101,6 +102,8 @@ class Fuser:
         self._online = PostProcess(self.config, self.skeleton, smooth=False)
         self._flushed: list[FusedFrame] = []  # held ticks flush() has yet to hand over
         self._sync: Synchroniser | None = None
+        # swaps of a settling person's estimate as a whole: (tick time, person id, age)
+        self._flips: list[tuple[float, int, int]] = []
 
     def set_config(self, config: FusionConfig) -> None:
         """Retune the running fuser: the next tick uses ``config``, and every person, id,
@@ -194,10 +197,15 @@ class Fuser:
             prepared.tick(k) for k in range(prepared.tick_times.shape[0])]
         for part in parts:
             out = self._advance(part, store=post.needs_states)
+            settling = self.config.labels.settling_frames
+            for k, slot in zip(*np.nonzero(out.flipped), strict=True):
+                if out.flipped[k, slot] <= settling:  # what chunks() reaches back for
+                    self._flips.append((float(part.tick_times[k]),
+                                        int(out.person_ids[k, slot]), int(out.flipped[k, slot])))
             learned = self._state.bones.learned if post.tick_by_tick else None
             yield from post.push(part.tick_times, out.positions, out.person_ids, out.lagged,
                                  out.lagged_ids, _stored(out), out.spreads,
-                                 out.lagged_spreads, learned)
+                                 out.lagged_spreads, learned, out.flipped)
 
     def listen(self, **options) -> Synchroniser:
         """Start taking camera frames one at a time (:meth:`push`, :meth:`poll`): a
@@ -278,8 +286,9 @@ class Fuser:
         the estimates are those of one pass over every tick. With bone constraints and
         ``constraints.lengths = "recording"`` (the default), the estimates are then held to
         each person's lengths learned over the whole recording (:mod:`.lengths`; nothing is
-        yielded before the first pass ends); with ``"running"`` they are exactly what
-        :meth:`step` gives, tick by tick.
+        yielded before the first pass ends), and a person whose estimate was swapped as a
+        whole while settling is swapped back to their first tick (:mod:`.flips`); with
+        ``"running"`` they are exactly what :meth:`step` gives, tick by tick.
         """
         if isinstance(recording, Recording):
             recording = RecordingSource.from_recording(recording)
@@ -294,7 +303,9 @@ class Fuser:
         yield from recording_lengths_pass(
             lambda report: self._pass(streams, offsets, ticks, report),
             lambda: self._state, ticks.size, self.config.association.max_people,
-            self.skeleton, constraints, progress)
+            self.skeleton, constraints, progress,
+            lambda: mirror_before_flips(young_flips(self._flips, ticks, self.config),
+                                        self.skeleton))
 
     def _pass(self, streams, offsets, ticks: np.ndarray, progress) -> Iterator[FusedChunk]:
         """One pass of the tick loop over ``ticks``, from a fresh state."""

@@ -122,12 +122,16 @@ def _hold(positions, spreads, rows, table, bones, tolerance, stiffness, sweeps):
 def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[FusedChunk]],
                            kernel_state: Callable[[], object], ticks: int, slots: int,
                            skeleton: SkeletonDefinition, constraints,
-                           progress=None) -> Iterator[FusedChunk]:
+                           progress=None,
+                           amend: Callable[[], Callable[[FusedChunk], FusedChunk]] | None
+                           = None) -> Iterator[FusedChunk]:
     """Fuse with lengths from the whole recording: ``fuse_pass(progress)`` runs the tick
     loop over the recording from the start (a fresh state each call), yielding its final
     chunks; ``kernel_state()`` is the state it advances. The first pass learns, the kept
     (or, past :data:`KEEP_BYTES`, re-fused) estimates are held to what it learned.
-    ``progress(done, total)`` counts the ticks of both passes when there are two."""
+    ``progress(done, total)`` counts the ticks of both passes when there are two.
+    ``amend()``, called once the first pass is over, gives a correction each chunk goes
+    through before its lengths are held (:func:`~.flips.mirror_before_flips`)."""
     per_tick = slots * skeleton.n_joints * 8 * 4  # positions and spreads
     keep = ticks * per_tick <= KEEP_BYTES
     passes = 1 if keep else 2
@@ -145,8 +149,11 @@ def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[Fused
             kept.append(_slots_in_use(chunk))
     learned.see(kernel_state())
     lengths = learned.lengths()
+    fix = amend() if amend is not None else None
     second = kept if keep else fuse_pass(counted(ticks))
     for chunk in second:
+        if fix is not None:
+            chunk = fix(chunk)
         yield hold_to_recording_lengths(chunk, lengths, skeleton, constraints)
 
 

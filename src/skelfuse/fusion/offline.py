@@ -31,7 +31,7 @@ from numba import njit
 from ..model.frames import FusedChunk, PersonOrder, PoseCollector
 from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
-from .fixed_lag import DeepLag
+from .fixed_lag import MIRRORED_STATES, DeepLag
 from .kernel.kalman import cholesky
 from .lengths import hold_to_recording_lengths
 from .observe import drop_impossible
@@ -80,17 +80,19 @@ class PostProcess:
         return self.deep is not None
 
     def push(self, times, out, out_ids, lagged, lagged_ids, stored, spreads=None,
-             lagged_spreads=None, learned=None) -> Iterator[FusedChunk]:
+             lagged_spreads=None, learned=None, flipped=None) -> Iterator[FusedChunk]:
         """One chunk of the tick loop's output; yields the chunks now final. ``spreads``
         and ``lagged_spreads`` ``(K, S, J)`` go with ``out`` and ``lagged`` (the smoother's
         output has none); ``learned`` ``(S, N)`` are the bone lengths after the chunk (for
-        a lag of several frames)."""
+        a lag of several frames); ``flipped`` ``(K, S)`` the estimates swapped as a whole
+        at each tick: the ticks still held before it are swapped with them."""
         if self.deep is not None:
-            for chunk in self.deep.push(times, out, out_ids, stored, learned):
+            for chunk in self.deep.push(times, out, out_ids, stored, learned, flipped):
                 yield self._finish(chunk)
             return
         if self.smooth:
-            yield from self._smooth(FusedChunk(times, out, out_ids), stored, final=False)
+            yield from self._smooth(FusedChunk(times, out, out_ids), stored, final=False,
+                                    flipped=flipped)
             return
         if not self.lag:
             yield self._finish(FusedChunk(times, out, out_ids, spreads))
@@ -140,18 +142,47 @@ class PostProcess:
             twin.baseline.order = copy.deepcopy(self.baseline.order)
         return twin
 
+    def _mirror_window(self, flipped: np.ndarray) -> None:
+        """In place: each estimate swapped as a whole while its person was settling, at a
+        tick of the window's last chunk (``flipped`` ``(K, S)``, the person's age), is
+        swapped in the window's ticks before that, back to where its slot held someone
+        else (positions, and the filter states the window keeps per used slot): as
+        :mod:`.flips` does without the smoother. A later swap is left where it happened."""
+        mirror = self.skeleton.mirror
+        settling = self.config.labels.settling_frames
+        for k, slot in zip(*np.nonzero((flipped > 0) & (flipped <= settling)), strict=True):
+            person = self._window[-1][0].ids[k, slot]
+            for index in range(len(self._window) - 1, -1, -1):
+                chunk, states, used = self._window[index]
+                end = int(k) if index == len(self._window) - 1 else len(chunk)
+                start = end
+                while start > 0 and chunk.ids[start - 1, slot] == person:
+                    start -= 1
+                rows = slice(start, end)
+                chunk.positions[rows, slot] = chunk.positions[rows, slot][:, mirror]
+                column = np.flatnonzero(used == slot)
+                for key in MIRRORED_STATES if column.size else ():
+                    states[key][rows, column[0]] = states[key][rows, column[0]][:, mirror]
+                if start > 0:  # someone else held the slot before
+                    break
+
     def _finish(self, chunk: FusedChunk) -> FusedChunk:
         if self.baseline is not None:
             chunk.positions = self.baseline.step(chunk)
         return chunk
 
-    def _smooth(self, chunk: FusedChunk | None, stored, final: bool) -> Iterator[FusedChunk]:
+    def _smooth(self, chunk: FusedChunk | None, stored, final: bool, flipped=None
+                ) -> Iterator[FusedChunk]:
         """RTS over the window of ticks waiting; emits all but the look-ahead once the window
         is full (or everything, at the end). The filter's states are kept for the slots
-        that hold someone only: a window of a minute of one person is some 35 MB."""
+        that hold someone only: a window of a minute of one person is some 35 MB. An
+        estimate swapped as a whole while settling (``flipped``) is swapped in the window's
+        ticks before it too, so that the smoother runs over one labelling."""
         if chunk is not None:
             used = np.flatnonzero((chunk.ids >= 0).any(axis=0))
             self._window.append((chunk, {k: v[:, used] for k, v in stored.items()}, used))
+            if flipped is not None and flipped.any():
+                self._mirror_window(flipped)
         waiting = sum(len(c) for c, _, _ in self._window)
         if not self._window or (not final and waiting <= SMOOTH_WINDOW + SMOOTH_LOOKAHEAD):
             return

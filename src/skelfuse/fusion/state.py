@@ -355,7 +355,7 @@ def _outputs(ticks_n: int, people: int, joints: int, store: bool) -> Outputs:
         lagged_spreads=np.empty((ticks_n, people, joints)), store=store,
         filtered_x=np.zeros((*shape, 6)), filtered_pc=np.zeros((*shape, 6, 6)),
         predicted_x=np.zeros((*shape, 6)), predicted_pc=np.zeros((*shape, 6, 6)),
-        dts=np.zeros(shape[:2]))
+        dts=np.zeros(shape[:2]), flipped=np.zeros((ticks_n, people), np.int64))
 
 
 def particle_shape(config: FusionConfig) -> tuple[int, int]:

@@ -15,7 +15,7 @@ from numba import njit
 
 from .facing import label_facing, mirrored_by_feet, swap_sides
 
-__all__ = ["check_mirrored", "follow_walk"]
+__all__ = ["check_mirrored", "follow_walk", "mirror_held"]
 
 
 @njit(cache=True, no_cpython_wrapper=True)
@@ -107,3 +107,46 @@ def check_mirrored(p, tracks, people, labels, topology, params, dt):
             flags[p, c, i] = not flags[p, c, i]
             pending[p, c, i] = 0
     return True
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def _swap_rows(values, mirror):
+    """Each left joint's row of ``values`` ``(J, n)`` trades places with its right
+    counterpart's."""
+    for j in range(values.shape[0]):
+        jm = mirror[j]
+        if jm <= j:
+            continue
+        for a in range(values.shape[1]):
+            tmp = values[j, a]
+            values[j, a] = values[jm, a]
+            values[jm, a] = tmp
+
+
+@njit(cache=True, no_cpython_wrapper=True)
+def mirror_held(k, p, lag, outputs, tick, mirror, same):
+    """Person ``p``'s estimate was just swapped as a whole at tick ``k``: what the tick
+    still holds of the estimate before the swap is swapped with it, so that it is all in
+    the new labels. That is the previous tick kept for the one-frame lag (it was mirrored
+    too: smoothed with the swapped tick as it was, it came out as neither), this tick's
+    prediction from it, and, for the smoother, the filtered and predicted states stored
+    at this tick. ``same``: the tick kept for the lag is of this person (not of one who
+    held the slot before)."""
+    joints = lag.x.shape[1]
+    if same:
+        _swap_rows(lag.x[p], mirror)
+        _swap_rows(lag.pc[p].reshape((joints, 36)), mirror)
+        ok = lag.ok[p]
+        for j in range(joints):
+            jm = mirror[j]
+            if jm > j:
+                flag = ok[j]
+                ok[j] = ok[jm]
+                ok[jm] = flag
+    _swap_rows(tick.predicted_x[p], mirror)
+    _swap_rows(tick.predicted_pc[p].reshape((joints, 9)), mirror)
+    if outputs.store:
+        _swap_rows(outputs.filtered_x[k, p], mirror)
+        _swap_rows(outputs.filtered_pc[k, p].reshape((joints, 36)), mirror)
+        _swap_rows(outputs.predicted_x[k, p], mirror)
+        _swap_rows(outputs.predicted_pc[k, p].reshape((joints, 36)), mirror)

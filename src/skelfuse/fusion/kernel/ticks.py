@@ -40,7 +40,7 @@ from .emit import emit, emit_absent
 from .facing import label_facing
 from .gate import gate_reports
 from .labels import best_per_side, relabel
-from .mirror import check_mirrored
+from .mirror import check_mirrored, mirror_held
 from .predict import predict_people
 from .reports import camera_reports, choose_reports
 from .types import RULE_EXTENDED_BEST
@@ -165,6 +165,10 @@ def _finish_person(k, t, p, tracks, people, labels, bones, lag, topology, params
     swapped = False
     if params.auto_labels:
         swapped = check_mirrored(p, tracks, people, labels, topology, params, tick.dt[p])
+        if swapped:
+            mirror_held(k, p, lag, outputs, tick, topology.mirror,
+                        lag.person_ids[p] == people.person_ids[p])
+    outputs.flipped[k, p] = max(people.frames[p], 1) if swapped else 0
     emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, work.linear,
          work.cloud)
     return swapped
@@ -221,6 +225,7 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
         for p in range(people.alive.shape[0]):
             if not people.alive[p]:
                 emit_absent(k, p, lag, outputs, topology, params, work.cloud)
+                outputs.flipped[k, p] = 0
                 continue
             outputs.person_ids[k, p] = people.person_ids[p]
             _measure_person(k, t, p, obs, tracks, labels, topology, params, work)

@@ -231,6 +231,9 @@ class Outputs(NamedTuple):
     predicted_x: np.ndarray  # (K, P, J, 6)
     predicted_pc: np.ndarray  # (K, P, J, 6, 6)
     dts: np.ndarray  # (K, P) s
+    flipped: np.ndarray  # (K, P) int64: the estimate was found mirrored and swapped as a
+    #                     whole at this tick (so it was mirrored at the ticks before): the
+    #                     person's age then, in ticks fused (1 or more); 0 where not
 
 
 class TickWork(NamedTuple):
