@@ -42,9 +42,9 @@ def constrain_person(p, tracks, people, bones, topology, params, tick, cloud):
     moved = cloud.moved
     _forget_far_joints(p, tracks, topology, params, cloud)
     moved[:, :] = 0.0
+    frames[p] += 1  # (the mirror check's young and settling estimates count it too)
     if not params.constrain:
         return
-    frames[p] += 1
     learn_bone_lengths(bones.hist[p], bones.count[p], bones.median_bin[p],
                        bones.below_median[p], bones.learned[p], tick.measured[p],
                        tick.tracked_now[p], topology.bones, frames[p],
