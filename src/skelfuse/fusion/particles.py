@@ -517,27 +517,35 @@ def follow_moves(x, shift, share, old):
             share[j] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def swap_clouds(parts, logw, states, shift, uniform, mirror):
     """Mirror one person's clouds as a whole (with :func:`~skelfuse.fusion.facing.swap_sides`):
-    every left joint's particles, weights, generator and pending shift trade places with its
-    right counterpart's."""
+    every left joint's particles ``parts`` ``(J, D, S)``, weights ``logw`` ``(J, S)``,
+    generator ``states`` ``(J, 2)`` and pending ``shift`` ``(J, 6)`` trade places with its
+    right counterpart's. (Element by element: array-to-array assignments compile numba's
+    shape-error path, seconds of every first run.)"""
     for j in range(parts.shape[0]):
         jm = mirror[j]
         if jm <= j:
             continue
-        _swap_rows(parts, j, jm)
-        _swap_rows(logw, j, jm)
-        _swap_rows(states, j, jm)
-        _swap_rows(shift, j, jm)
+        for d in range(parts.shape[1]):
+            for i in range(parts.shape[2]):
+                kept = parts[j, d, i]
+                parts[j, d, i] = parts[jm, d, i]
+                parts[jm, d, i] = kept
+        for i in range(logw.shape[1]):
+            weight = logw[j, i]
+            logw[j, i] = logw[jm, i]
+            logw[jm, i] = weight
+        for i in range(states.shape[1]):
+            state = states[j, i]
+            states[j, i] = states[jm, i]
+            states[jm, i] = state
+        for i in range(shift.shape[1]):
+            moved = shift[j, i]
+            shift[j, i] = shift[jm, i]
+            shift[jm, i] = moved
         uniform[j], uniform[jm] = uniform[jm], uniform[j]
-
-
-@njit(cache=True)
-def _swap_rows(array, j, k):
-    kept = array[j].copy()
-    array[j] = array[k]
-    array[k] = kept
 
 
 @njit(cache=True)

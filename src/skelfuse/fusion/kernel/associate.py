@@ -265,9 +265,14 @@ def _fold(q, p, tracks, people, labels, body_of):
             continue
         assoc[p, c] = assoc[q, c]
         body_of[p, c] = body_of[q, c]
-        offset[p, c, :, :] = offset[q, c, :, :]
-        flags[p, c, :] = flags[q, c, :]
-        pending[p, c, :] = pending[q, c, :]
+        # (element by element: an array-to-array assignment compiles numba's shape-error
+        # path, two seconds of every first run)
+        for j in range(offset.shape[2]):
+            for a in range(3):
+                offset[p, c, j, a] = offset[q, c, j, a]
+        for i in range(flags.shape[2]):
+            flags[p, c, i] = flags[q, c, i]
+            pending[p, c, i] = pending[q, c, i]
         assoc[q, c] = -1
         body_of[q, c] = -1
     people.last_seen[p] = max(people.last_seen[p], people.last_seen[q])

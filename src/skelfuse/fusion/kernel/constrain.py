@@ -25,8 +25,15 @@ def _forget_far_joints(p, tracks, topology, params, cloud):
     far = cloud.far
     core = topology.core
     far[:, :] = False
-    far_joints(x[p:p + 1, :, :3], init[p:p + 1], core,
-               params.body_radius, far)
+    # the positions in a contiguous (1, J, 3) copy, as emit hands far_joints its poses:
+    # one compiled signature instead of two (cloud.moved is scratch until
+    # constrain_person resets it, right after)
+    pose = cloud.moved
+    for j in range(init.shape[1]):
+        for a in range(3):
+            pose[j, a] = x[p, j, a]
+    far_joints(pose.reshape((1, pose.shape[0], 3)), init[p:p + 1], core, params.body_radius,
+               far)
     for j in range(init.shape[1]):
         if far[0, j]:
             init[p, j] = False

@@ -229,8 +229,8 @@ def fuse_ticks(obs, topology, params, tracks, people, labels, bones, lag, output
                 continue
             outputs.person_ids[k, p] = people.person_ids[p]
             _measure_person(k, t, p, obs, tracks, labels, topology, params, work)
-            if clouds is not None:
-                _advance_clouds(p, tracks, topology, params, clouds, work, 0)
+            if clouds is not None:  # (an int64 0: a literal 0 would compile it twice)
+                _advance_clouds(p, tracks, topology, params, clouds, work, np.int64(0))
             swapped = _finish_person(k, t, p, tracks, people, labels, bones, lag, topology,
                                      params, outputs, work)
             if clouds is not None:
