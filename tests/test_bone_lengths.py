@@ -139,3 +139,26 @@ def test_fuse_takes_bones_as_they_come_when_asked(tmp_path):
     config.write_text('[constraints]\nlengths = "whole"\n')
     assert main(["fuse", str(folder / "recording.skf"), "-o", str(tmp_path / "x.csv"),
                  "--config", str(config)]) == 2
+
+
+def test_what_is_kept_is_counted_over_the_people_there_and_overflow_fuses_again(monkeypatch):
+    """The keep-or-fuse-again decision counts the estimates actually kept (the person slots
+    in use), not every slot the tick loop has: one person's take that fits is fused once,
+    even where all six slots would not fit; one that outgrows the limit midway is fused a
+    second time to the same result, the progress's total doubling then."""
+    recording = simulate("cmu_131_01", "front-3", "kinect2", 0).recording
+    fuser = Fuser(recording.camera_names, [s.skeleton for s in recording.streams()],
+                  recording.calibration)
+    whole = fuser.run(recording)
+    ticks = len(whole.timestamps)
+    one_person = ticks * fuser.skeleton.n_joints * 8 * 4  # positions and spreads, float64
+    results = {}
+    for name, limit in (("fits", 2 * one_person), ("overflows", one_person // 2)):
+        monkeypatch.setattr(lengths, "KEEP_BYTES", limit)
+        seen = []
+        results[name] = fuser.run(recording, progress=lambda d, t: seen.append((d, t)))
+        done, total = np.array(seen).T
+        assert (np.diff(done) > 0).all() and done[-1] == total[-1]
+        assert total[-1] == (ticks if name == "fits" else 2 * ticks), name
+    for result in results.values():
+        np.testing.assert_array_equal(result.positions, whole.positions)

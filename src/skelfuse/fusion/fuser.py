@@ -302,8 +302,7 @@ class Fuser:
             return
         yield from recording_lengths_pass(
             lambda report: self._pass(streams, offsets, ticks, report),
-            lambda: self._state, ticks.size, self.config.association.max_people,
-            self.skeleton, constraints, progress,
+            lambda: self._state, ticks.size, self.skeleton, constraints, progress,
             lambda: mirror_before_flips(young_flips(self._flips, ticks, self.config),
                                         self.skeleton))
 

@@ -15,7 +15,7 @@ inside, then pulled ``stiffness`` of the rest of the way; the two ends of a bone
 proportion to their variances where the estimates carry them). A person's bones have one
 set of lengths for the whole recording.
 
-The first pass's estimates are kept in memory when they fit in :data:`KEEP_BYTES`; a longer
+The first pass's estimates are kept in memory while they fit in :data:`KEEP_BYTES`; a longer
 recording is fused twice, the second time only to be corrected: the tick loop is
 deterministic, so both passes see the same people under the same ids.
 """
@@ -33,8 +33,9 @@ from .kernel.bones import constrain_bones
 
 __all__ = ["KEEP_BYTES", "RecordingLengths", "hold_to_recording_lengths", "recording_lengths_pass"]
 
-#: The first pass's estimates are kept in memory up to this size (about half an hour of six
-#: people of 25 joints at 30 Hz); longer recordings are fused twice.
+#: The first pass's estimates are kept in memory up to this size, counted over the person
+#: slots in use (about three hours of one person of 25 joints at 30 Hz, half an hour of
+#: six); past it, the recording is fused twice.
 KEEP_BYTES = 256 * 2**20
 
 
@@ -120,33 +121,38 @@ def _hold(positions, spreads, rows, table, bones, tolerance, stiffness, sweeps):
 
 
 def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[FusedChunk]],
-                           kernel_state: Callable[[], object], ticks: int, slots: int,
+                           kernel_state: Callable[[], object], ticks: int,
                            skeleton: SkeletonDefinition, constraints,
                            progress=None,
                            amend: Callable[[], Callable[[FusedChunk], FusedChunk]] | None
                            = None) -> Iterator[FusedChunk]:
     """Fuse with lengths from the whole recording: ``fuse_pass(progress)`` runs the tick
     loop over the recording from the start (a fresh state each call), yielding its final
-    chunks; ``kernel_state()`` is the state it advances. The first pass learns, the kept
-    (or, past :data:`KEEP_BYTES`, re-fused) estimates are held to what it learned.
-    ``progress(done, total)`` counts the ticks of both passes when there are two.
+    chunks; ``kernel_state()`` is the state it advances (over ``ticks`` ticks). The first
+    pass learns, the kept (or, once they pass :data:`KEEP_BYTES`, re-fused) estimates are
+    held to what it learned. ``progress(done, total)`` counts the ticks of both passes when
+    there are two (its total doubles when the first pass finds it cannot keep them).
     ``amend()``, called once the first pass is over, gives a correction each chunk goes
     through before its lengths are held (:func:`~.flips.mirror_before_flips`)."""
-    per_tick = slots * skeleton.n_joints * 8 * 4  # positions and spreads
-    keep = ticks * per_tick <= KEEP_BYTES
-    passes = 1 if keep else 2
+    passes = [1]
 
     def counted(offset: int):
         if progress is None:
             return None
-        return lambda done, total: progress(offset + done, passes * total)
+        return lambda done, total: progress(offset + done, passes[0] * total)
 
     learned = RecordingLengths()
     kept: list[FusedChunk] = []
+    keep, size = True, 0
     for chunk in fuse_pass(counted(0)):
         learned.see(kernel_state())
         if keep:
-            kept.append(_slots_in_use(chunk))
+            slim = _slots_in_use(chunk)
+            size += slim.positions.nbytes + (0 if slim.spreads is None else slim.spreads.nbytes)
+            if size <= KEEP_BYTES:
+                kept.append(slim)
+            else:  # too much to keep: fused a second time, only to be corrected
+                keep, kept, passes[0] = False, [], 2
     learned.see(kernel_state())
     lengths = learned.lengths()
     fix = amend() if amend is not None else None
