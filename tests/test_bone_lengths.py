@@ -156,7 +156,8 @@ def test_what_is_kept_is_counted_over_the_people_there_and_overflow_fuses_again(
     for name, limit in (("fits", 2 * one_person), ("overflows", one_person // 2)):
         monkeypatch.setattr(lengths, "KEEP_BYTES", limit)
         seen = []
-        results[name] = fuser.run(recording, progress=lambda d, t: seen.append((d, t)))
+        results[name] = fuser.run(recording,
+                                  progress=lambda d, t, seen=seen: seen.append((d, t)))
         done, total = np.array(seen).T
         assert (np.diff(done) > 0).all() and done[-1] == total[-1]
         assert total[-1] == (ticks if name == "fits" else 2 * ticks), name
