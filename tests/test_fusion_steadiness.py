@@ -202,18 +202,19 @@ def _mirrored_frames(recording, config) -> tuple[int, float]:
 def test_a_person_first_seen_from_behind_is_reported_in_one_labelling():
     """Kinect v1 on thesis-facing, walking right: the only camera that sees the person at
     first sees their back, so the estimate starts mirrored until the walk shows which way
-    they face, and is then swapped as a whole. Online, the ticks already reported stay
-    mirrored, and those still held for the lag are swapped with it, so a longer lag reports
-    fewer; offline, a swap while the person is settling reaches back to their start, and no
-    tick is mirrored. No tick is a blend of the two labellings (the one-frame lag smoothed
-    the mirrored tick with the swapped one)."""
+    they face, and is then swapped as a whole (on its third tick: the walk is read at its
+    full speed from the first ticks). Online, the ticks already reported stay mirrored, and
+    those still held for the lag are swapped with it, so a longer lag reports fewer, and a
+    lag of three none; offline, a swap while the person is settling reaches back to their
+    start, and no tick is mirrored. No tick is a blend of the two labellings (the one-frame
+    lag smoothed the mirrored tick with the swapped one)."""
     clip = shared("bvh", "bandai", "dataset-1_walk-right_normal_001.bvh")
     recording = simulate(str(clip), "thesis-facing", "kinect1", 0).recording
     running = FusionConfig().with_changes(constraints={"lengths": "running"})
     online = {lag: _mirrored_frames(recording, running.with_changes(
         filter={"fixed_lag": lag})) for lag in (0, 1, 3)}
-    assert online[0][0] >= 3  # the take does start mirrored
-    assert online[3][0] < online[1][0] < online[0][0]
+    assert online[0][0] >= 2  # the take does start mirrored
+    assert online[3][0] == 0 < online[1][0] < online[0][0]
     offline = _mirrored_frames(recording, FusionConfig())
     smoothed = _mirrored_frames(recording, FusionConfig().with_changes(filter={"smooth": True}))
     assert offline[0] == 0 and smoothed[0] == 0

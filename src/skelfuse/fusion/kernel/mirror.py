@@ -42,7 +42,7 @@ def follow_walk(p, tracks, labels, topology, params, dt):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def _evidence(p, tracks, labels, topology, params):
+def _evidence(p, tracks, people, labels, topology, params):
     """+1 per sign that the estimate is mirrored, -1 per sign that it is not."""
     init = tracks.init
     x = tracks.x
@@ -61,6 +61,12 @@ def _evidence(p, tracks, labels, topology, params):
             complete = False
     verdict = mirrored_by_feet(x[p], marks) if complete else 0
     vx, vz = walk_velocity[p, 0], walk_velocity[p, 1]
+    # the smoothed walk starts from rest: over a young person's first ticks it is scaled
+    # back up by the weight its ticks have had so far (as a running mean would)
+    updates = people.frames[p] - 1
+    if 0 < updates < 60:
+        weight = 1.0 - (1.0 - params.walk_smoothing) ** updates
+        vx, vz = vx / weight, vz / weight
     speed = np.sqrt(vx * vx + vz * vz)
     lx, lz, ok_labels = label_facing(x[p], marks)
     if torso and ok_labels and speed > params.walk_speed:
@@ -90,7 +96,7 @@ def check_mirrored(p, tracks, people, labels, topology, params, dt):
     pending = labels.pending
     mirror = topology.mirror
     follow_walk(p, tracks, labels, topology, params, dt)
-    against[p] = max(0, against[p] + _evidence(p, tracks, labels, topology,
+    against[p] = max(0, against[p] + _evidence(p, tracks, people, labels, topology,
                                                              params))
     needed = params.flip_after
     if frames[p] < params.young_frames:  # its first frames: every mirrored one shows
