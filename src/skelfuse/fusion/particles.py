@@ -42,6 +42,7 @@ from numba.extending import intrinsic
 
 from .config import ESTIMATORS
 from .draws import RESAMPLERS, fill_normals, normal, resample, seed_states
+from .kernel.facing import swap_rows
 from .kernel.kalman import cholesky, inverse3, update
 
 __all__ = ["ESTIMATORS", "RESAMPLERS", "advance_person", "draw_clouds", "follow_moves",
@@ -521,31 +522,17 @@ def follow_moves(x, shift, share, old):
 def swap_clouds(parts, logw, states, shift, uniform, mirror):
     """Mirror one person's clouds as a whole (with :func:`~skelfuse.fusion.facing.swap_sides`):
     every left joint's particles ``parts`` ``(J, D, S)``, weights ``logw`` ``(J, S)``,
-    generator ``states`` ``(J, 2)`` and pending ``shift`` ``(J, 6)`` trade places with its
-    right counterpart's. (Element by element: array-to-array assignments compile numba's
-    shape-error path, seconds of every first run.)"""
-    for j in range(parts.shape[0]):
+    generator ``states`` ``(J, 2)``, pending ``shift`` ``(J, 6)`` and ``uniform`` flag trade
+    places with its right counterpart's."""
+    joints = parts.shape[0]
+    swap_rows(parts.reshape((joints, parts.shape[1] * parts.shape[2])), mirror)
+    swap_rows(logw, mirror)
+    swap_rows(states, mirror)
+    swap_rows(shift, mirror)
+    for j in range(joints):
         jm = mirror[j]
-        if jm <= j:
-            continue
-        for d in range(parts.shape[1]):
-            for i in range(parts.shape[2]):
-                kept = parts[j, d, i]
-                parts[j, d, i] = parts[jm, d, i]
-                parts[jm, d, i] = kept
-        for i in range(logw.shape[1]):
-            weight = logw[j, i]
-            logw[j, i] = logw[jm, i]
-            logw[jm, i] = weight
-        for i in range(states.shape[1]):
-            state = states[j, i]
-            states[j, i] = states[jm, i]
-            states[jm, i] = state
-        for i in range(shift.shape[1]):
-            moved = shift[j, i]
-            shift[j, i] = shift[jm, i]
-            shift[jm, i] = moved
-        uniform[j], uniform[jm] = uniform[jm], uniform[j]
+        if jm > j:
+            uniform[j], uniform[jm] = uniform[jm], uniform[j]
 
 
 @njit(cache=True)

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["knee_facing", "label_facing", "mirrored_by_feet", "swap_sides", "toe_facing"]
+__all__ = ["knee_facing", "label_facing", "mirrored_by_feet", "swap_rows", "swap_sides",
+           "toe_facing"]
 
 
 @njit(cache=True)
@@ -92,24 +93,38 @@ def mirrored_by_feet(points, pairs4):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
+def swap_rows(values, mirror):
+    """Each left joint's row of ``values`` ``(J, n)`` trades places with its right
+    counterpart's (``mirror`` ``(J,)``, each joint's mirror image). A joint's rows of a
+    higher-dimensional array are one row of its ``reshape((J, -1))``. (Element by element:
+    an array-to-array assignment compiles numba's shape-error path, seconds of every first
+    run.)"""
+    for j in range(values.shape[0]):
+        jm = mirror[j]
+        if jm <= j:
+            continue
+        for a in range(values.shape[1]):
+            tmp = values[j, a]
+            values[j, a] = values[jm, a]
+            values[jm, a] = tmp
+
+
+@njit(cache=True, no_cpython_wrapper=True)
 def swap_sides(x, pc, init, last_obs, offset, ramp, untracked, mirror):
     """Mirror one person's estimate as a whole: every left joint's state ``x`` ``(J, 6)``,
     covariance ``pc`` ``(J, 6, 6)``, flags and times trade places with its right
     counterpart's, and so do the cameras' offsets ``offset`` ``(C, J, 3)`` (the cameras'
     labels flip with it, so each offset stays with the joint it was learned on)."""
-    for j in range(x.shape[0]):
+    joints = x.shape[0]
+    swap_rows(x, mirror)
+    swap_rows(pc.reshape((joints, 36)), mirror)
+    for c in range(offset.shape[0]):
+        swap_rows(offset[c], mirror)
+    for j in range(joints):
         jm = mirror[j]
         if jm <= j:
             continue
-        for a in range(6):
-            tmp = x[j, a]
-            x[j, a] = x[jm, a]
-            x[jm, a] = tmp
-            for b in range(6):
-                tmp = pc[j, a, b]
-                pc[j, a, b] = pc[jm, a, b]
-                pc[jm, a, b] = tmp
         flag = init[j]
         init[j] = init[jm]
         init[jm] = flag
@@ -121,8 +136,3 @@ def swap_sides(x, pc, init, last_obs, offset, ramp, untracked, mirror):
         count = untracked[j]
         untracked[j] = untracked[jm]
         untracked[jm] = count
-        for c in range(offset.shape[0]):
-            for a in range(3):
-                tmp = offset[c, j, a]
-                offset[c, j, a] = offset[c, jm, a]
-                offset[c, jm, a] = tmp

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .facing import label_facing, mirrored_by_feet, swap_sides
+from .facing import label_facing, mirrored_by_feet, swap_rows, swap_sides
 
 __all__ = ["check_mirrored", "follow_walk", "mirror_held"]
 
@@ -116,20 +116,6 @@ def check_mirrored(p, tracks, people, labels, topology, params, dt):
 
 
 @njit(cache=True, no_cpython_wrapper=True)
-def _swap_rows(values, mirror):
-    """Each left joint's row of ``values`` ``(J, n)`` trades places with its right
-    counterpart's."""
-    for j in range(values.shape[0]):
-        jm = mirror[j]
-        if jm <= j:
-            continue
-        for a in range(values.shape[1]):
-            tmp = values[j, a]
-            values[j, a] = values[jm, a]
-            values[jm, a] = tmp
-
-
-@njit(cache=True, no_cpython_wrapper=True)
 def mirror_held(k, p, lag, outputs, tick, mirror, same):
     """Person ``p``'s estimate was just swapped as a whole at tick ``k``: what the tick
     still holds of the estimate before the swap is swapped with it, so that it is all in
@@ -140,8 +126,8 @@ def mirror_held(k, p, lag, outputs, tick, mirror, same):
     held the slot before)."""
     joints = lag.x.shape[1]
     if same:
-        _swap_rows(lag.x[p], mirror)
-        _swap_rows(lag.pc[p].reshape((joints, 36)), mirror)
+        swap_rows(lag.x[p], mirror)
+        swap_rows(lag.pc[p].reshape((joints, 36)), mirror)
         ok = lag.ok[p]
         for j in range(joints):
             jm = mirror[j]
@@ -149,10 +135,10 @@ def mirror_held(k, p, lag, outputs, tick, mirror, same):
                 flag = ok[j]
                 ok[j] = ok[jm]
                 ok[jm] = flag
-    _swap_rows(tick.predicted_x[p], mirror)
-    _swap_rows(tick.predicted_pc[p].reshape((joints, 9)), mirror)
+    swap_rows(tick.predicted_x[p], mirror)
+    swap_rows(tick.predicted_pc[p].reshape((joints, 9)), mirror)
     if outputs.store:
-        _swap_rows(outputs.filtered_x[k, p], mirror)
-        _swap_rows(outputs.filtered_pc[k, p].reshape((joints, 36)), mirror)
-        _swap_rows(outputs.predicted_x[k, p], mirror)
-        _swap_rows(outputs.predicted_pc[k, p].reshape((joints, 36)), mirror)
+        swap_rows(outputs.filtered_x[k, p], mirror)
+        swap_rows(outputs.filtered_pc[k, p].reshape((joints, 36)), mirror)
+        swap_rows(outputs.predicted_x[k, p], mirror)
+        swap_rows(outputs.predicted_pc[k, p].reshape((joints, 36)), mirror)

@@ -168,7 +168,7 @@ def _finish_person(k, t, p, tracks, people, labels, bones, lag, topology, params
         if swapped:
             mirror_held(k, p, lag, outputs, tick, topology.mirror,
                         lag.person_ids[p] == people.person_ids[p])
-    outputs.flipped[k, p] = max(people.frames[p], 1) if swapped else 0
+    outputs.flipped[k, p] = people.frames[p] if swapped else 0  # (counted this tick: 1 or more)
     emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, work.linear,
          work.cloud)
     return swapped
