@@ -27,7 +27,14 @@ from ..model.frames import FusedChunk
 from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
 
-__all__ = ["mirror_before_flips", "young_flips"]
+__all__ = ["mirror_before_flips", "reaches_back", "young_flips"]
+
+
+def reaches_back(ages, config: FusionConfig):
+    """Whether a swap made at each of ``ages`` (the tick loop's ``Outputs.flipped``: the
+    person's age in ticks, 0 for no swap; a number or an array) was made while the person
+    was settling, and so is taken to reach back to the person's start."""
+    return (ages > 0) & (ages <= config.labels.settling_frames)
 
 
 def young_flips(flips: Sequence[tuple[float, int, int]], ticks: np.ndarray,
@@ -42,10 +49,9 @@ def young_flips(flips: Sequence[tuple[float, int, int]], ticks: np.ndarray,
     if config.filter.smooth and config.filter.kind == "kalman":
         return []
     lag = int(config.filter.fixed_lag)
-    settling = int(config.labels.settling_frames)
     found = []
     for time, person, age in flips:
-        if age > settling:
+        if not reaches_back(age, config):
             continue
         index = int(np.searchsorted(ticks, time)) - lag
         if index > 0:

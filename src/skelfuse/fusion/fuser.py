@@ -24,7 +24,7 @@ from ..model.skeletons import SkeletonDefinition, get_skeleton
 from ..sync.synchroniser import Synchroniser
 from . import state
 from .config import FusionConfig
-from .flips import mirror_before_flips, young_flips
+from .flips import mirror_before_flips, reaches_back, young_flips
 from .lengths import recording_lengths_pass
 from .observe import (
     Observations,
@@ -197,11 +197,10 @@ class Fuser:
             prepared.tick(k) for k in range(prepared.tick_times.shape[0])]
         for part in parts:
             out = self._advance(part, store=post.needs_states)
-            settling = self.config.labels.settling_frames
-            for k, slot in zip(*np.nonzero(out.flipped), strict=True):
-                if out.flipped[k, slot] <= settling:  # what chunks() reaches back for
-                    self._flips.append((float(part.tick_times[k]),
-                                        int(out.person_ids[k, slot]), int(out.flipped[k, slot])))
+            # (only the swaps that chunks() reaches back for)
+            for k, slot in zip(*np.nonzero(reaches_back(out.flipped, self.config)), strict=True):
+                self._flips.append((float(part.tick_times[k]), int(out.person_ids[k, slot]),
+                                    int(out.flipped[k, slot])))
             learned = self._state.bones.learned if post.tick_by_tick else None
             yield from post.push(part.tick_times, out.positions, out.person_ids, out.lagged,
                                  out.lagged_ids, _stored(out), out.spreads,

@@ -32,6 +32,7 @@ from ..model.frames import FusedChunk, PersonOrder, PoseCollector
 from ..model.skeletons import SkeletonDefinition
 from .config import FusionConfig
 from .fixed_lag import MIRRORED_STATES, DeepLag
+from .flips import reaches_back
 from .kernel.kalman import cholesky
 from .lengths import hold_to_recording_lengths
 from .observe import drop_impossible
@@ -149,8 +150,7 @@ class PostProcess:
         else (positions, and the filter states the window keeps per used slot): as
         :mod:`.flips` does without the smoother. A later swap is left where it happened."""
         mirror = self.skeleton.mirror
-        settling = self.config.labels.settling_frames
-        for k, slot in zip(*np.nonzero((flipped > 0) & (flipped <= settling)), strict=True):
+        for k, slot in zip(*np.nonzero(reaches_back(flipped, self.config)), strict=True):
             person = self._window[-1][0].ids[k, slot]
             for index in range(len(self._window) - 1, -1, -1):
                 chunk, states, used = self._window[index]
