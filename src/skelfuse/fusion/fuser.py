@@ -102,8 +102,6 @@ class Fuser:
         self._online = PostProcess(self.config, self.skeleton, smooth=False)
         self._flushed: list[FusedFrame] = []  # held ticks flush() has yet to hand over
         self._sync: Synchroniser | None = None
-        # swaps of a settling person's estimate as a whole: (tick time, person id, age)
-        self._flips: list[tuple[float, int, int]] = []
 
     def set_config(self, config: FusionConfig) -> None:
         """Retune the running fuser: the next tick uses ``config``, and every person, id,
@@ -189,18 +187,22 @@ class Fuser:
         raw = frames_for_ticks(streams, ticks, offsets, tolerances)
         return list(self._fuse_block(raw, self._online))
 
-    def _fuse_block(self, raw, post: PostProcess) -> Iterator[FusedChunk]:
+    def _fuse_block(self, raw, post: PostProcess, flips: list | None = None
+                    ) -> Iterator[FusedChunk]:
         """The stages after sync for a block of framesets, through ``post`` (one tick per
-        call of the tick loop where ``post`` needs the bone lengths of every tick)."""
+        call of the tick loop where ``post`` needs the bone lengths of every tick);
+        ``flips``, if given, gets each swap of a settling person's estimate as a whole
+        that the tick loop made, as ``(tick time, person id, age)``."""
         prepared = observations(raw, self.calibration, self.skeleton, self.config)
         parts = [prepared] if not post.tick_by_tick else [
             prepared.tick(k) for k in range(prepared.tick_times.shape[0])]
         for part in parts:
             out = self._advance(part, store=post.needs_states)
-            # (only the swaps that chunks() reaches back for)
-            for k, slot in zip(*np.nonzero(reaches_back(out.flipped, self.config)), strict=True):
-                self._flips.append((float(part.tick_times[k]), int(out.person_ids[k, slot]),
-                                    int(out.flipped[k, slot])))
+            if flips is not None:
+                for k, slot in zip(*np.nonzero(reaches_back(out.flipped, self.config)),
+                                   strict=True):
+                    flips.append((float(part.tick_times[k]), int(out.person_ids[k, slot]),
+                                  int(out.flipped[k, slot])))
             learned = self._state.bones.learned if post.tick_by_tick else None
             yield from post.push(part.tick_times, out.positions, out.person_ids, out.lagged,
                                  out.lagged_ids, _stored(out), out.spreads,
@@ -299,21 +301,26 @@ class Fuser:
         if not constraints.enabled or constraints.lengths != "recording":
             yield from self._pass(streams, offsets, ticks, progress)
             return
+        flips: list[tuple[float, int, int]] = []  # the first pass's, which the correction uses
         yield from recording_lengths_pass(
-            lambda report: self._pass(streams, offsets, ticks, report),
+            lambda report: self._pass(streams, offsets, ticks, report, flips),
             lambda: self._state, ticks.size, self.skeleton, constraints, progress,
-            lambda: mirror_before_flips(young_flips(self._flips, ticks, self.config),
+            lambda: mirror_before_flips(young_flips(flips, ticks, self.config),
                                         self.skeleton))
 
-    def _pass(self, streams, offsets, ticks: np.ndarray, progress) -> Iterator[FusedChunk]:
-        """One pass of the tick loop over ``ticks``, from a fresh state."""
+    def _pass(self, streams, offsets, ticks: np.ndarray, progress,
+              flips: list | None = None) -> Iterator[FusedChunk]:
+        """One pass of the tick loop over ``ticks``, from a fresh state (``flips``, if
+        given, emptied first, then filled as :meth:`_fuse_block` says)."""
         self.reset()
+        if flips is not None:
+            flips.clear()
         post = PostProcess(self.config, self.skeleton)
         size = self._chunk_ticks(streams)
         for start in range(0, ticks.size, size):
             part = ticks[start:start + size]
             raw = frames_for_ticks(streams, part, offsets)
-            yield from self._fuse_block(raw, post)
+            yield from self._fuse_block(raw, post, flips)
             if progress is not None:
                 progress(start + part.size, ticks.size)
         yield from post.flush()
