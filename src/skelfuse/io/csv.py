@@ -78,7 +78,7 @@ def read_fused_csv(path: str | PathLike[str]) -> tuple[CameraStream, np.ndarray 
     if rows.cameras is not None:
         raise InputError("per-camera observations (it has a camera column), not fused "
                          "skeletons: fuse them first (skelfuse fuse)", path)
-    return _build(Path(path).stem, rows, path, None)
+    return _build(rows.camera_names(path)[0], rows, path, None)
 
 
 def _read_rows(path: str) -> Rows:
