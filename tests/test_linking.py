@@ -96,6 +96,19 @@ def test_functions_of_other_packages_compile_as_numba_does(tmp_path):
         assert not linking._deferred(_library(function))
 
 
+def test_a_function_without_a_module_compiles_as_numba_does():
+    """A user's function made by exec() with no ``__name__`` in its globals has no module
+    (``__module__`` is None); deferral, installed process-wide, must leave it to numba."""
+    from numba import njit
+
+    namespace: dict = {}
+    exec("def twice(x):\n    return 2.0 * x\n", namespace)
+    assert namespace["twice"].__module__ is None
+    twice = njit(namespace["twice"])
+    assert twice(1.5) == 3.0
+    assert not linking._deferred(_library(twice))
+
+
 def test_eager_compiles_as_numba_does_and_computes_the_same(tmp_path):
     x = np.linspace(0.5, 7.0, 101)
     deferred = _tree(tmp_path / "a", "skelfuse.probe_a", cache=False)

@@ -109,7 +109,8 @@ def install() -> bool:
      compile_) = originals
 
     def compile_deferring(self, sig):
-        if not getattr(self.py_func, "__module__", "").startswith(_PACKAGE):
+        # a function made by exec() may have no module (None): it is not skelfuse's
+        if not (getattr(self.py_func, "__module__", None) or "").startswith(_PACKAGE):
             return compile_(self, sig)
         global _depth
         with global_compiler_lock:
