@@ -98,9 +98,14 @@ def frame_residuals(a_from_b: np.ndarray, a: np.ndarray, b: np.ndarray, mirror: 
     """
     rotation = np.swapaxes(a_from_b[..., :3, :3], -1, -2)[..., None, :, :]  # (..., 1, 3, 3)
     mapped = b @ rotation + a_from_b[..., None, None, :3, 3]
+    # crossed, b's joint mirror[j] pairs with a's joint j; the median over the joints does
+    # not depend on their order, so a's joints are reordered instead (mapped is the large
+    # array, one copy per hypothesis)
+    partner = np.empty_like(mirror)
+    partner[mirror] = np.arange(len(mirror))
     out = []
-    for order in (slice(None), mirror):
-        difference = mapped[..., order, :] - a
+    for other in (a, a[:, partner]):
+        difference = mapped - other
         squared = np.einsum("...k,...k->...", difference, difference)  # (..., F, J)
         ok = np.isfinite(squared)
         # the median of the distances, from their squares: sorting needs no square roots
