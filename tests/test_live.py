@@ -57,6 +57,27 @@ def _fusing(hub):
     return hub.events("fusing")
 
 
+def _end(hub, timeout: float = 40.0) -> int:
+    """Stop the hub once what a test waits for has happened (SIGTERM: it fuses what it
+    holds, closes its outputs and exits 0); its exit status. A hub's ``--duration`` is then
+    only the bound on a test that goes wrong."""
+    hub.signal(signal.SIGTERM)
+    return hub.finish(timeout)
+
+
+def _all_live(hub, ticks: int = 0, rate: float = 0.0):
+    """The newest status, once every camera in it is live at more than ``rate`` Hz and the
+    hub has fused more than ``ticks`` ticks."""
+    statuses = hub.statuses()
+    if not statuses:
+        return None
+    last = statuses[-1]
+    cameras = last["cameras"]
+    ready = (cameras and all(c["state"] == "live" and c["rate"] > rate for c in cameras)
+             and last["fused"]["ticks"] > ticks)
+    return last if ready else None
+
+
 def test_hub_started_first_fuses_nodes_that_come_later(rig, tmp_path):
     hub = _hub(rig, tmp_path, 14)
     try:
@@ -66,7 +87,9 @@ def test_hub_started_first_fuses_nodes_that_come_later(rig, tmp_path):
         time.sleep(2.0)
         late = _nodes(rig, "cam3")  # a node added to a running fusion
         hub.wait_for(lambda: hub.events("found", camera="cam3"), 10, "cam3 is found")
-        assert hub.finish(40) == 0, hub.stderr()
+        hub.wait_for(lambda: (last := _all_live(hub, 230, 20)) and len(last["cameras"]) == 3,
+                     10, "every camera live after 230 ticks")
+        assert _end(hub) == 0, hub.stderr()
     finally:
         _stop(hub, nodes, late)
     last = hub.statuses()[-1]
@@ -85,8 +108,7 @@ def test_a_killed_node_is_lost_at_once_and_readmitted_when_it_returns(rig, tmp_p
     hub = _hub(rig, tmp_path, 16)
     try:
         hub.wait_for(lambda: _fusing(hub), 30, "the hub starts fusing")
-        hub.wait_for(lambda: all(c["state"] == "live" for c in hub.statuses()[-1]["cameras"])
-                     if hub.statuses() else False, 10, "every camera live")
+        hub.wait_for(lambda: _all_live(hub), 10, "every camera live")
         killed = nodes["cam2"].signal(signal.SIGKILL)
         lost = hub.wait_for(lambda: hub.events("lost", camera="cam2"), 5, "cam2 lost")[0]
         time.sleep(2.0)
@@ -95,7 +117,7 @@ def test_a_killed_node_is_lost_at_once_and_readmitted_when_it_returns(rig, tmp_p
         back = hub.wait_for(lambda: hub.events("live", camera="cam2"), 15, "cam2 back")[0]
         published = nodes["cam2"].wait_for(lambda: [t for t, line in nodes["cam2"].errors
                                                     if "origin" in line], 10, "node starts")
-        assert hub.finish(40) == 0, hub.stderr()
+        assert _end(hub) == 0, hub.stderr()
     finally:
         _stop(hub, nodes)
     # lost within the stall timeout of the last sample, which came before the kill
@@ -121,7 +143,7 @@ def test_a_frozen_node_counts_as_lost_after_the_stall_timeout(rig, tmp_path):
         time.sleep(1.0)
         nodes["cam1"].signal(signal.SIGCONT)
         hub.wait_for(lambda: hub.events("live", camera="cam1"), 5, "cam1 live again")
-        assert hub.finish(40) == 0, hub.stderr()
+        assert _end(hub) == 0, hub.stderr()
     finally:
         nodes["cam1"].signal(signal.SIGCONT)
         _stop(hub, nodes)
@@ -137,7 +159,7 @@ def test_two_streams_of_one_device_are_refused(rig, tmp_path):
         twin = _node(rig, "cam1")  # the same source id
         warning = hub.wait_for(lambda: hub.events("warning", key="refused"), 10,
                                "the twin refused")[0]
-        assert hub.finish(40) == 0, hub.stderr()
+        assert _end(hub) == 0, hub.stderr()
     finally:
         _stop(hub, nodes, twin)
     assert warning["stream"] == "cam1"
@@ -166,19 +188,31 @@ def _camera_outlet(pylsl, name: str, source: str):
     return _outlet(pylsl, name, list(good.channels), source), good.layout(name)
 
 
-def _pushed_session(hub, seconds: float, push, *others) -> None:
-    """Call ``push(i)`` at 30 Hz for ``seconds`` or until the hub exits, then the hub must
-    end with status 0; the hub and ``others`` are stopped whatever happens."""
+def _pushed_session(hub, seconds: float, push, *others, done=None) -> None:
+    """Call ``push(i)`` at 30 Hz for ``seconds``, until the hub exits or until ``done(hub)``
+    (then the hub is stopped), and the hub must end with status 0; the hub and ``others``
+    are stopped whatever happens."""
     try:
         end = time.monotonic() + seconds
         i = 0
         while time.monotonic() < end and hub.process.poll() is None:
             push(i)
             i += 1
+            if done is not None and i % 15 == 0 and done(hub):
+                hub.signal(signal.SIGTERM)
+                break
             time.sleep(1 / 30)
         assert hub.finish(40) == 0, hub.stderr()
     finally:
         _stop(hub, *others)
+
+
+def _camera_status(hub, name: str, ticks: int) -> dict | None:
+    """Camera ``name`` in the newest status, once the hub has fused more than ``ticks``."""
+    statuses = hub.statuses()
+    if not statuses or statuses[-1]["fused"]["ticks"] <= ticks:
+        return None
+    return {c["camera"]: c for c in statuses[-1]["cameras"]}.get(name)
 
 
 def _frame(stream, i: int):
@@ -215,8 +249,13 @@ def test_malformed_streams_get_one_warning_each_and_the_hub_goes_on(rig, tmp_pat
         for outlet in outlets:
             outlet.push_sample(np.zeros(outlet.channel_count, np.float32))
 
+    def done(hub):
+        cam2 = _camera_status(hub, "cam2", 130)
+        return (cam2 is not None and cam2["state"] == "live" and cam2["bad_values"] > 100
+                and len(hub.events("warning", key="refused")) == 3)
+
     hub = _hub(rig, tmp_path, 9)
-    _pushed_session(hub, 11, push, nodes)
+    _pushed_session(hub, 11, push, nodes, done=done)
     warnings = hub.events("warning")
     refused = {w["stream"] for w in warnings if w["key"] == "refused"}
     assert refused == {"bare", "tail", "short"}, hub.stderr()
@@ -243,8 +282,12 @@ def test_timestamps_far_off_the_hub_clock_are_dropped_and_counted(rig, tmp_path)
     def push(i):
         outlet.push_sample(encode(layout, _frame(stream, i)), pylsl.local_clock() + 5.0)
 
+    def done(hub):
+        cam3 = _camera_status(hub, "cam3", 130)
+        return cam3 is not None and cam3["off_clock"] > 100
+
     hub = _hub(rig, tmp_path, 8)
-    _pushed_session(hub, 10, push, nodes)  # stamped 5 s ahead of the hub
+    _pushed_session(hub, 10, push, nodes, done=done)  # stamped 5 s ahead of the hub
     assert len(hub.events("warning", key="clock", camera="cam3")) == 1
     status = {c["camera"]: c for c in hub.statuses()[-1]["cameras"]}
     assert status["cam3"]["off_clock"] == status["cam3"]["received"] > 100
@@ -372,7 +415,9 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(walk,
                                          for s in hub.statuses()
                                          if s["fused"].get("calibration_progress")], 10,
                                 "calibration progress")
-        assert hub.finish(60) == 0, hub.stderr()
+        hub.wait_for(lambda: hub.events("fusing") and _camera_status(hub, "cam1", 130), 40,
+                     "130 ticks fused after the calibration")
+        assert _end(hub) == 0, hub.stderr()
     finally:
         _stop(hub, nodes)
     assert 0 < progress[0] < 1

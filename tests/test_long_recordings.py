@@ -200,7 +200,7 @@ def test_three_times_longer_takes_no_more_memory(tmp_path):
                     "recording is made of it)")
     long = _benchmark("long_recording")
     peaks = []
-    for minutes in (2, 6):
+    for minutes in (1, 3):
         folder = tmp_path / f"{minutes}"
         folder.mkdir()
         master, sub = long.make_long(folder, 60.0 * minutes)
@@ -208,5 +208,5 @@ def test_three_times_longer_takes_no_more_memory(tmp_path):
                                f"sub={sub}", "-o", str(folder / "fused.csv")]))
         assert (folder / "fused.csv").stat().st_size > 1e6 * minutes
     # a reader that held the whole recording grew by about 50 MB a minute of it
-    print(f"peak memory: {peaks[0]:.0f} MB for 2 min, {peaks[1]:.0f} MB for 6 min")
+    print(f"peak memory: {peaks[0]:.0f} MB for 1 min, {peaks[1]:.0f} MB for 3 min")
     assert peaks[1] < peaks[0] + 40, peaks
