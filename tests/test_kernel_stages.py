@@ -208,16 +208,51 @@ def test_a_stretched_bone_is_brought_inside_its_tolerance_and_the_uncertain_end_
     covariance[0, :3, :3] = np.eye(3) * 1e-4  # a well-seen parent
     covariance[1, :3, :3] = np.eye(3) * 3e-4  # a less certain child: it moves 3/4 of it
     links = np.array([[0, 1]], np.int64)
-    bones.constrain_bones(positions, covariance, np.ones(2, bool), np.array([0.4]), links,
-                          0.05, 0.0, 1)
+    bones.constrain_bones(positions, covariance, np.ones(2, bool), np.array([0.4]),
+                          np.array([9.0]), links, 0.05, 0.0, 1)
     length = np.linalg.norm(positions[1] - positions[0])
     assert length == pytest.approx(0.42, abs=1e-12)
     assert positions[0, 0] == pytest.approx(0.045, abs=1e-12)  # 1/4 of the 0.18 m
     assert positions[1, 0] == pytest.approx(0.465, abs=1e-12)
     before = positions.copy()
     bones.constrain_bones(positions, covariance, np.array([True, False]), np.array([0.3]),
-                          links, 0.05, 1.0, 2)
+                          np.array([9.0]), links, 0.05, 1.0, 2)
     np.testing.assert_array_equal(positions, before)  # an end not estimated: left alone
+
+
+def test_a_bone_not_yet_learned_is_held_only_to_its_bound():
+    """Before its length is learned, a bone no body could have (a foot 0.55 m from its
+    ankle) is brought to its bound, the uncertain end moving; one inside the bound, however
+    far from typical, is left as it is."""
+    covariance = np.zeros((2, 6, 6))
+    covariance[0, :3, :3] = np.eye(3) * 1e-4  # the tracked ankle
+    covariance[1, :3, :3] = np.eye(3) * 9e-4  # the guessed foot: it moves 9/10 of it
+    links = np.array([[0, 1]], np.int64)
+    positions = np.array([[0.0, 0.1, 0.0], [0.55, 0.1, 0.0]])
+    bones.constrain_bones(positions, covariance, np.ones(2, bool), np.array([0.0]),
+                          np.array([0.25]), links, 0.05, 0.8, 3)
+    assert np.linalg.norm(positions[1] - positions[0]) == pytest.approx(0.25, abs=1e-12)
+    assert positions[0, 0] == pytest.approx(0.03, abs=1e-12)  # 1/10 of the 0.3 m
+    inside = np.array([[0.0, 0.1, 0.0], [0.2, 0.1, 0.0]])
+    before = inside.copy()
+    bones.constrain_bones(inside, covariance, np.ones(2, bool), np.array([0.0]),
+                          np.array([0.25]), links, 0.05, 0.8, 3)
+    np.testing.assert_array_equal(inside, before)  # no pull towards any length
+
+
+def test_the_bounds_on_unlearned_bones_are_generous_for_every_skeleton():
+    """Twice a typical adult's bone plus 5 cm: room for a tall person, a child's short
+    bones and each tracker's placement of the joints (the Azure Kinect's 32, Kinect v1's)."""
+    from skelfuse.fusion.config import FusionConfig
+    from skelfuse.fusion.lengths import unlearned_bounds
+    from skelfuse.model.skeletons import get_skeleton
+
+    for name in ("kinect_v1", "kinect_v2", "azure_kinect"):
+        skeleton = get_skeleton(name)
+        bound = unlearned_bounds(skeleton, FusionConfig().constraints)
+        assert bound.shape == (skeleton.bones.shape[0],)
+        assert np.all(bound >= 2.0 * skeleton.bone_lengths + 0.05 - 1e-12), name
+        assert np.all(bound <= 1.3), name  # still well short of a wrong body part
 
 
 def test_learned_bone_lengths_are_the_median_of_the_tracked_frames():

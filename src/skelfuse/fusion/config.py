@@ -317,6 +317,12 @@ class ConstraintConfig:
     #: Passes over the skeleton per frame: correcting one bone nudges its neighbours, so a
     #: few passes let the corrections settle.
     sweeps: int = 3
+    #: Before a bone's length is learned (``min_samples``), it may be at most this many
+    #: times the skeleton's typical adult length, plus 5 cm; a longer bone is brought to
+    #: that bound. Not a prior that pulls towards typical proportions (trackers and people
+    #: differ): a bound no body exceeds, for the estimates no body could have, such as a
+    #: foot half a metre from its ankle when the one camera that sees it guesses it.
+    unlearned_bound: float = 2.0
     #: Where offline fusion (``Fuser.run``, ``skelfuse fuse``) takes each person's bone
     #: lengths from. ``recording``: learned from the whole recording first, then every frame
     #: is held to them from the first, so nobody grows while the trackers settle (a tracker
@@ -429,6 +435,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "constraints.stiffness": (0.0, 1.0),
     "constraints.min_samples": (1, 100_000),
     "constraints.update_every": (1, 100_000),
+    "constraints.unlearned_bound": (1.0, 100.0),
     "constraints.sweeps": (0, 20),
     "association.max_people": (1, MAX_PEOPLE),
     "association.gate": (0.05, 5.0),

@@ -71,6 +71,19 @@ class RecordingLengths:
         return dict(self._lengths)
 
 
+#: Metres added to the bound on a bone not yet learned, so short bones (a hand's tip, a few
+#: centimetres) keep room for trackers that place them differently.
+UNLEARNED_SLACK = 0.05
+
+
+def unlearned_bounds(skeleton: SkeletonDefinition, constraints) -> np.ndarray:
+    """``(N,)`` metres: the longest each bone (``skeleton.bones`` order) may be before its
+    length is learned: ``constraints.unlearned_bound`` times its typical adult length, plus
+    :data:`UNLEARNED_SLACK`."""
+    return (float(constraints.unlearned_bound) * skeleton.bone_lengths
+            + UNLEARNED_SLACK).astype(np.float64)
+
+
 def hold_to_recording_lengths(chunk: FusedChunk, lengths: dict[int, np.ndarray],
                               skeleton: SkeletonDefinition, constraints) -> FusedChunk:
     """``chunk``'s estimates, each person's held to their ``lengths`` (``(N,)`` metres per
@@ -88,13 +101,13 @@ def hold_to_recording_lengths(chunk: FusedChunk, lengths: dict[int, np.ndarray],
     if spreads is None:
         spreads = np.full(positions.shape[:3], np.nan)
     _hold(positions, np.ascontiguousarray(spreads), rows.astype(np.int64), table,
-          skeleton.bones.astype(np.int64), float(constraints.tolerance),
-          float(constraints.stiffness), int(constraints.sweeps))
+          unlearned_bounds(skeleton, constraints), skeleton.bones.astype(np.int64),
+          float(constraints.tolerance), float(constraints.stiffness), int(constraints.sweeps))
     return FusedChunk(chunk.times, positions, chunk.ids, chunk.spreads)
 
 
 @njit(cache=True)
-def _hold(positions, spreads, rows, table, bones, tolerance, stiffness, sweeps):
+def _hold(positions, spreads, rows, table, bound, bones, tolerance, stiffness, sweeps):
     """Every tick and slot of ``positions`` ``(K, S, J, 3)`` with a row of ``table``
     (``rows`` ``(K, S)``, -1 none) constrained to its lengths, in place; the variances are
     ``spreads`` ``(K, S, J)`` squared when every joint estimated has one, else equal."""
@@ -116,8 +129,8 @@ def _hold(positions, spreads, rows, table, bones, tolerance, stiffness, sweeps):
                 variance = spreads[k, s, j] ** 2 if weighted and ok[j] else 1.0
                 for a in range(3):
                     covariance[j, a, a] = variance
-            constrain_bones(positions[k, s], covariance, ok, table[row], bones, tolerance,
-                            stiffness, sweeps)
+            constrain_bones(positions[k, s], covariance, ok, table[row], bound, bones,
+                            tolerance, stiffness, sweeps)
 
 
 def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[FusedChunk]],

@@ -42,6 +42,7 @@ from .kernel.types import (
     Work,
     work_arrays,
 )
+from .lengths import unlearned_bounds
 from .observe import Observations
 
 __all__ = ["KernelState", "advance", "allocate", "copy_state", "kernel_inputs",
@@ -102,7 +103,9 @@ def kernel_inputs(skeleton: SkeletonDefinition, config: FusionConfig
     topology = Topology(
         sides=np.array([_SIDES[s] for s in skeleton.sides], np.int64), pairs=pairs,
         pair_index=pair_index, mirror=skeleton.mirror.astype(np.int64),
-        bones=skeleton.bones.astype(np.int64), landmarks=landmarks, root=int(skeleton.root),
+        bones=skeleton.bones.astype(np.int64),
+        bone_bound=unlearned_bounds(skeleton, config.constraints), landmarks=landmarks,
+        root=int(skeleton.root),
         process_noise=process_noise, gate=gate,
         core=np.array([group == "torso" for group in groups]))
     return topology, kernel_params(config)

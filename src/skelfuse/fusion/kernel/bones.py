@@ -58,18 +58,21 @@ def learn_bone_lengths(hist, count, median_bin, below_median, learned, measured,
 
 
 @njit(cache=True)
-def constrain_bones(positions, covariance, ok, learned, bones, tolerance, stiffness, sweeps):
+def constrain_bones(positions, covariance, ok, learned, bound, bones, tolerance, stiffness,
+                    sweeps):
     """Bone constraints on one person: ``positions`` ``(J, >=3)`` corrected in place.
 
-    Parents first, a bone outside ``tolerance`` of its learned length is brought inside and
-    pulled ``stiffness`` of the rest of the way to it; its two ends move in proportion to their
-    position variances (from ``covariance`` ``(J, 6, 6)``), so a joint that is only
-    predicted follows a well-seen one. ``sweeps`` passes let neighbouring corrections settle.
+    Parents first, a bone outside ``tolerance`` of its learned length (``learned`` ``(N,)``
+    m) is brought inside and pulled ``stiffness`` of the rest of the way to it; a bone not
+    learned yet (``learned`` 0) that is longer than its ``bound`` ``(N,)`` m is brought to
+    it. The two ends move in proportion to their position variances (from ``covariance``
+    ``(J, 6, 6)``), so a joint that is only predicted follows a well-seen one. ``sweeps``
+    passes let neighbouring corrections settle.
     """
     for _sweep in range(sweeps):
         for i in range(bones.shape[0]):
             a, c = bones[i, 0], bones[i, 1]
-            if learned[i] <= 0.0 or not ok[a] or not ok[c]:
+            if not ok[a] or not ok[c]:
                 continue
             dx = positions[c, 0] - positions[a, 0]
             dy = positions[c, 1] - positions[a, 1]
@@ -77,8 +80,12 @@ def constrain_bones(positions, covariance, ok, learned, bones, tolerance, stiffn
             d = np.sqrt(dx * dx + dy * dy + dz * dz)
             if d < 1e-9:
                 continue
-            target = min(max(d, learned[i] * (1.0 - tolerance)), learned[i] * (1.0 + tolerance))
-            target += stiffness * (learned[i] - target)
+            if learned[i] > 0.0:
+                target = min(max(d, learned[i] * (1.0 - tolerance)),
+                             learned[i] * (1.0 + tolerance))
+                target += stiffness * (learned[i] - target)
+            else:
+                target = min(d, bound[i])
             if target == d:
                 continue
             va = covariance[a, 0, 0] + covariance[a, 1, 1] + covariance[a, 2, 2]

@@ -59,8 +59,8 @@ def constrain_person(p, tracks, people, bones, topology, params, tick, cloud):
     for j in range(x.shape[1]):  # the positions before, then what the constraints changed
         for a in range(3):
             moved[j, a] = x[p, j, a]
-    constrain_bones(x[p], tracks.pc[p], tracks.init[p], bones.learned[p], topology.bones,
-                    params.tolerance, params.stiffness, params.sweeps)
+    constrain_bones(x[p], tracks.pc[p], tracks.init[p], bones.learned[p], topology.bone_bound,
+                    topology.bones, params.tolerance, params.stiffness, params.sweeps)
     for j in range(x.shape[1]):
         for a in range(3):
             moved[j, a] = x[p, j, a] - moved[j, a]

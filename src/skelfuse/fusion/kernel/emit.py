@@ -136,7 +136,7 @@ def emit(k, t, p, tracks, people, bones, lag, topology, params, outputs, tick, l
                     init[p], predicted_x[p], predicted_pc[p], dt[p],
                     params.zero_velocity, cross, inv3, gain3)
     if params.constrain:
-        constrain_bones(lagged[k, p], lag_pc[p], ok[p], learned[p],
+        constrain_bones(lagged[k, p], lag_pc[p], ok[p], learned[p], topology.bone_bound,
                         topology_bones, params.tolerance, params.stiffness, params.sweeps)
     _drop_impossible(positions[k, p:p + 1], topology.core, params.body_radius, cloud.seen,
                      cloud.far)

@@ -120,6 +120,7 @@ class Topology(NamedTuple):
     pair_index: np.ndarray  # (J,) int64 the pair a joint belongs to, -1 for none
     mirror: np.ndarray  # (J,) int64 each joint's mirror image (itself on the centre line)
     bones: np.ndarray  # (N, 2) int64 parent, child
+    bone_bound: np.ndarray  # (N,) m, the longest a bone may be before its length is learned
     landmarks: np.ndarray  # (10,) int64 the joints of LANDMARKS
     root: int  # the pelvis
     process_noise: np.ndarray  # (J,) acceleration density per joint, m²/s³
