@@ -120,7 +120,8 @@ _KINDS = ("kalman", "particle")
 _CHILD = ("import sys, time; begin = time.monotonic(); "
           "from skelfuse.fusion.config import FusionConfig; "
           "from skelfuse.fusion.warmup import warm_up; "
-          "warm_up(*(FusionConfig().with_changes(filter={'kind': k}) for k in sys.argv[1:])); "
+          "warm_up(*(FusionConfig().with_changes(filter={'kind': k}) for k in sys.argv[1:]), "
+          "parallel=False); "
           "print(f'{time.monotonic() - begin:.0f}')")
 #: The environment variable naming the lock file the compiling child holds (workers
 #: inherit it from the controller).

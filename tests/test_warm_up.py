@@ -159,3 +159,66 @@ def test_a_cached_kalman_loop_does_not_count_for_the_particle_filter():
     assert any(kalman_wants) and any(particle_wants)
     # no compiled loop serves both
     assert not any(a and b for a, b in zip(kalman_wants, particle_wants, strict=True))
+
+
+class _Child:
+    """A stand-in for the compiling child process: ``wait`` records when it was waited
+    for."""
+
+    def __init__(self, log: list, config) -> None:
+        self.log, self.config, self.returncode = log, config, None
+
+    def wait(self):
+        self.log.append(("waited", self.config.filter.kind))
+        self.returncode = 0
+        return 0
+
+    def poll(self):
+        return self.returncode
+
+    def kill(self) -> None:
+        self.log.append(("killed", self.config.filter.kind))
+
+
+def _orchestration(monkeypatch, cores: int, compiling: set[str], start=True) -> list:
+    """What warm_up does, with compiling and the child processes replaced by a log."""
+    log: list = []
+    monkeypatch.setattr(warmup, "_cores", lambda: cores)
+    monkeypatch.setattr(warmup, "needs_compiling",
+                        lambda *configs: any(c.filter.kind in compiling for c in configs))
+
+    def child(config):
+        log.append(("child", config.filter.kind))
+        return _Child(log, config) if start else None
+
+    monkeypatch.setattr(warmup, "_compile_in_child", child)
+    monkeypatch.setattr(warmup, "_fuse_one_tick",
+                        lambda config: log.append(("here", config.filter.kind)))
+    warmup.warm_up(FusionConfig(), PARTICLE)
+    return log
+
+
+def test_two_loops_that_compile_are_compiled_side_by_side_on_two_cores(monkeypatch):
+    """The particle loop compiles in a child while this process compiles the Kalman loop;
+    it is loaded here only after the child has put it in the cache."""
+    log = _orchestration(monkeypatch, 2, {"kalman", "particle"})
+    assert log == [("child", "particle"), ("here", "kalman"), ("waited", "particle"),
+                   ("here", "particle")]
+
+
+def test_one_core_a_cached_loop_or_a_child_that_cannot_start_compile_here(monkeypatch):
+    assert _orchestration(monkeypatch, 1, {"kalman", "particle"}) == [
+        ("here", "kalman"), ("here", "particle")]
+    assert _orchestration(monkeypatch, 2, {"particle"}) == [
+        ("here", "kalman"), ("here", "particle")]  # one to compile: nothing to share
+    assert _orchestration(monkeypatch, 2, {"kalman", "particle"}, start=False) == [
+        ("child", "particle"), ("here", "kalman"), ("here", "particle")]
+
+
+def test_the_compiling_child_reads_its_configuration_and_exits_cleanly():
+    """The real child, on kernels the suite has cached (so it only loads them): the
+    configuration reaches it as TOML, a changed one included, and it exits 0."""
+    config = PARTICLE.with_changes(particles={"count": 300}, filter={"process_noise": 2.0})
+    child = warmup._compile_in_child(config)
+    assert child is not None
+    assert child.wait(120) == 0

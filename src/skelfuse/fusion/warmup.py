@@ -15,6 +15,8 @@ from __future__ import annotations
 import hashlib
 import inspect
 import os
+import subprocess
+import sys
 import time
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
@@ -143,17 +145,64 @@ def _fuse_one_tick(config: FusionConfig) -> None:
     fuser.run(Recording({"warm-up": stream}, fuser.calibration))
 
 
-def warm_up(*configs: FusionConfig, note: AbstractContextManager | None = None) -> WarmUp:
+#: A child that compiles one configuration's kernels into numba's cache (the TOML of the
+#: configuration on its standard input).
+_CHILD = ("import sys; from skelfuse.fusion.config_file import config_from_toml; "
+          "from skelfuse.fusion.warmup import warm_up; "
+          "warm_up(config_from_toml(sys.stdin.read()), parallel=False)")
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _compile_in_child(config: FusionConfig) -> subprocess.Popen | None:
+    """Start a process that compiles ``config``'s kernels into numba's on-disk cache (None
+    when it cannot start: this process compiles them instead)."""
+    from .config_file import defaults_toml
+
+    try:
+        child = subprocess.Popen([sys.executable, "-c", _CHILD], stdin=subprocess.PIPE,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 text=True)
+        child.stdin.write(defaults_toml(config))
+        child.stdin.close()
+    except OSError:
+        return None
+    return child
+
+
+def warm_up(*configs: FusionConfig, note: AbstractContextManager | None = None,
+            parallel: bool = True) -> WarmUp:
     """Compile the kernels each of ``configs`` runs, or load them from numba's on-disk
     cache, by fusing one tick of a made-up body; later calls in the process cost nothing.
 
     ``note`` (a context manager, such as a CLI's "compiling ..." line) is entered around
     the work when :func:`needs_compiling` says it will compile, and not at all when the
-    kernels are only loaded."""
+    kernels are only loaded. With ``parallel`` and more than one core, when several
+    configurations compile (the Kalman and the particle loops), each after the first is
+    compiled by a child process at the same time (numba compiles in one thread), and then
+    loaded here from the cache; if a child fails, this process compiles it after all."""
     configs = configs or (FusionConfig(),)
     misses = _misses(configs)
     begin = time.perf_counter()
     with note if note is not None and needs_compiling(*configs) else nullcontext():
-        for config in configs:
-            _fuse_one_tick(config)
+        helpers: dict[int, subprocess.Popen | None] = {}
+        if parallel and _cores() > 1:
+            pending = [i for i, config in enumerate(configs) if needs_compiling(config)]
+            helpers = {i: _compile_in_child(configs[i]) for i in pending[1:_cores()]}
+        try:
+            for i, config in enumerate(configs):
+                child = helpers.get(i)
+                if child is not None:
+                    child.wait()  # its code is in the cache now (or it failed: compiled here)
+                _fuse_one_tick(config)
+        finally:
+            for child in helpers.values():
+                if child is not None and child.poll() is None:
+                    child.kill()
+                    child.wait()
     return WarmUp(time.perf_counter() - begin, _misses(configs) > misses)
