@@ -168,9 +168,14 @@ def _compile_in_child(config: FusionConfig) -> subprocess.Popen | None:
         child = subprocess.Popen([sys.executable, "-c", _CHILD], stdin=subprocess.PIPE,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                  text=True)
+    except OSError:
+        return None
+    try:
         child.stdin.write(defaults_toml(config))
         child.stdin.close()
-    except OSError:
+    except OSError:  # it died at once: leave no process behind
+        child.kill()
+        child.wait()
         return None
     return child
 
