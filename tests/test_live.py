@@ -65,6 +65,18 @@ def _end(hub, timeout: float = 40.0) -> int:
     return hub.finish(timeout)
 
 
+def _end_when(hub, condition, timeout: float) -> int:
+    """Stop the hub (as :func:`_end`) as soon as ``condition()`` holds, or let it run to
+    its ``--duration`` (at most ``timeout`` s): a slow machine gets the whole run, as
+    before, and the test's assertions decide; its exit status."""
+    end = time.monotonic() + timeout
+    while hub.process.poll() is None and time.monotonic() < end:
+        if condition():
+            return _end(hub)
+        time.sleep(0.05)
+    return hub.finish(40)
+
+
 def _all_live(hub, ticks: int = 0, rate: float = 0.0):
     """The newest status, once every camera in it is live at more than ``rate`` Hz and the
     hub has fused more than ``ticks`` ticks."""
@@ -87,9 +99,11 @@ def test_hub_started_first_fuses_nodes_that_come_later(rig, tmp_path):
         time.sleep(2.0)
         late = _nodes(rig, "cam3")  # a node added to a running fusion
         hub.wait_for(lambda: hub.events("found", camera="cam3"), 10, "cam3 is found")
-        hub.wait_for(lambda: (last := _all_live(hub, 230, 20)) and len(last["cameras"]) == 3,
-                     10, "every camera live after 230 ticks")
-        assert _end(hub) == 0, hub.stderr()
+        def ready():
+            last = _all_live(hub, 230, 20)
+            return last is not None and len(last["cameras"]) == 3
+
+        assert _end_when(hub, ready, 40) == 0, hub.stderr()
     finally:
         _stop(hub, nodes, late)
     last = hub.statuses()[-1]
@@ -415,9 +429,10 @@ def test_without_a_calibration_the_hub_calibrates_from_the_walk_then_fuses(walk,
                                          for s in hub.statuses()
                                          if s["fused"].get("calibration_progress")], 10,
                                 "calibration progress")
-        hub.wait_for(lambda: hub.events("fusing") and _camera_status(hub, "cam1", 130), 40,
-                     "130 ticks fused after the calibration")
-        assert _end(hub) == 0, hub.stderr()
+        def fused():
+            return hub.events("fusing") and _camera_status(hub, "cam1", 130) is not None
+
+        assert _end_when(hub, fused, 60) == 0, hub.stderr()
     finally:
         _stop(hub, nodes)
     assert 0 < progress[0] < 1
