@@ -194,11 +194,11 @@ def warm_up(*configs: FusionConfig, note: AbstractContextManager | None = None,
     configs = configs or (FusionConfig(),)
     misses = _misses(configs)
     begin = time.perf_counter()
-    with note if note is not None and needs_compiling(*configs) else nullcontext():
-        helpers: dict[int, subprocess.Popen | None] = {}
-        if parallel and _cores() > 1:
-            pending = [i for i, config in enumerate(configs) if needs_compiling(config)]
-            helpers = {i: _compile_in_child(configs[i]) for i in pending[1:_cores()]}
+    # read numba's cache index once per configuration: it decides the note and the children
+    pending = [i for i, config in enumerate(configs) if needs_compiling(config)]
+    with note if note is not None and pending else nullcontext():
+        cores = _cores() if parallel else 1
+        helpers = {i: _compile_in_child(configs[i]) for i in pending[1:cores]}
         try:
             for i, config in enumerate(configs):
                 child = helpers.get(i)
