@@ -100,11 +100,10 @@ def frame_residuals(a_from_b: np.ndarray, a: np.ndarray, b: np.ndarray, mirror: 
     mapped = b @ rotation + a_from_b[..., None, None, :3, 3]
     # crossed, b's joint mirror[j] pairs with a's joint j; the median over the joints does
     # not depend on their order, so a's joints are reordered instead (mapped is the large
-    # array, one copy per hypothesis)
-    partner = np.empty_like(mirror)
-    partner[mirror] = np.arange(len(mirror))
+    # array, one copy per hypothesis), by mirror itself: left and right trade places, so
+    # it is its own inverse
     out = []
-    for other in (a, a[:, partner]):
+    for other in (a, a[:, mirror]):
         difference = mapped - other
         squared = np.einsum("...k,...k->...", difference, difference)  # (..., F, J)
         ok = np.isfinite(squared)
