@@ -94,10 +94,12 @@ class Command:
             reader.join(5)
         return self.process.returncode
 
-    def stop(self) -> None:
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGTERM if it still runs (a hub then fuses what it holds, closes its outputs and
+        exits 0), then :meth:`finish`; the exit status."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGTERM)
-        self.finish(10)
+        return self.finish(timeout)
 
 
 def write_rig(recording: Recording, folder: Path) -> Path:

@@ -57,36 +57,33 @@ def _fusing(hub):
     return hub.events("fusing")
 
 
-def _end(hub, timeout: float = 40.0) -> int:
-    """Stop the hub once what a test waits for has happened (SIGTERM: it fuses what it
-    holds, closes its outputs and exits 0); its exit status. A hub's ``--duration`` is then
-    only the bound on a test that goes wrong."""
-    hub.signal(signal.SIGTERM)
-    return hub.finish(timeout)
-
-
 def _end_when(hub, condition, timeout: float) -> int:
-    """Stop the hub (as :func:`_end`) as soon as ``condition()`` holds, or let it run to
-    its ``--duration`` (at most ``timeout`` s): a slow machine gets the whole run, as
-    before, and the test's assertions decide; its exit status."""
+    """Stop the hub (``hub.stop``) as soon as ``condition()`` holds, or let it run to its
+    ``--duration`` (at most ``timeout`` s): a slow machine gets the whole run, as before,
+    and the test's assertions decide; its exit status. A test stops its hub once what it
+    waits for has happened, so ``--duration`` only bounds a test that goes wrong."""
     end = time.monotonic() + timeout
     while hub.process.poll() is None and time.monotonic() < end:
         if condition():
-            return _end(hub)
+            return hub.stop(40)
         time.sleep(0.05)
     return hub.finish(40)
+
+
+def _newest(hub, ticks: int = 0) -> dict | None:
+    """The hub's newest status, once it has fused more than ``ticks`` ticks."""
+    statuses = hub.statuses()
+    if not statuses or statuses[-1]["fused"]["ticks"] <= ticks:
+        return None
+    return statuses[-1]
 
 
 def _all_live(hub, ticks: int = 0, rate: float = 0.0):
     """The newest status, once every camera in it is live at more than ``rate`` Hz and the
     hub has fused more than ``ticks`` ticks."""
-    statuses = hub.statuses()
-    if not statuses:
-        return None
-    last = statuses[-1]
-    cameras = last["cameras"]
-    ready = (cameras and all(c["state"] == "live" and c["rate"] > rate for c in cameras)
-             and last["fused"]["ticks"] > ticks)
+    last = _newest(hub, ticks)
+    cameras = [] if last is None else last["cameras"]
+    ready = cameras and all(c["state"] == "live" and c["rate"] > rate for c in cameras)
     return last if ready else None
 
 
@@ -131,7 +128,7 @@ def test_a_killed_node_is_lost_at_once_and_readmitted_when_it_returns(rig, tmp_p
         back = hub.wait_for(lambda: hub.events("live", camera="cam2"), 15, "cam2 back")[0]
         published = nodes["cam2"].wait_for(lambda: [t for t, line in nodes["cam2"].errors
                                                     if "origin" in line], 10, "node starts")
-        assert _end(hub) == 0, hub.stderr()
+        assert hub.stop(40) == 0, hub.stderr()
     finally:
         _stop(hub, nodes)
     # lost within the stall timeout of the last sample, which came before the kill
@@ -157,7 +154,7 @@ def test_a_frozen_node_counts_as_lost_after_the_stall_timeout(rig, tmp_path):
         time.sleep(1.0)
         nodes["cam1"].signal(signal.SIGCONT)
         hub.wait_for(lambda: hub.events("live", camera="cam1"), 5, "cam1 live again")
-        assert _end(hub) == 0, hub.stderr()
+        assert hub.stop(40) == 0, hub.stderr()
     finally:
         nodes["cam1"].signal(signal.SIGCONT)
         _stop(hub, nodes)
@@ -173,7 +170,7 @@ def test_two_streams_of_one_device_are_refused(rig, tmp_path):
         twin = _node(rig, "cam1")  # the same source id
         warning = hub.wait_for(lambda: hub.events("warning", key="refused"), 10,
                                "the twin refused")[0]
-        assert _end(hub) == 0, hub.stderr()
+        assert hub.stop(40) == 0, hub.stderr()
     finally:
         _stop(hub, nodes, twin)
     assert warning["stream"] == "cam1"
@@ -223,10 +220,8 @@ def _pushed_session(hub, seconds: float, push, *others, done=None) -> None:
 
 def _camera_status(hub, name: str, ticks: int) -> dict | None:
     """Camera ``name`` in the newest status, once the hub has fused more than ``ticks``."""
-    statuses = hub.statuses()
-    if not statuses or statuses[-1]["fused"]["ticks"] <= ticks:
-        return None
-    return {c["camera"]: c for c in statuses[-1]["cameras"]}.get(name)
+    last = _newest(hub, ticks)
+    return None if last is None else {c["camera"]: c for c in last["cameras"]}.get(name)
 
 
 def _frame(stream, i: int):
