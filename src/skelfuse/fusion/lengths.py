@@ -147,16 +147,15 @@ def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[Fused
     there are two (its total doubles when the first pass finds it cannot keep them).
     ``amend()``, called once the first pass is over, gives a correction each chunk goes
     through before its lengths are held (:func:`~.flips.mirror_before_flips`)."""
-    passes = [1]
+    keep, size = True, 0  # False once the first pass's estimates pass KEEP_BYTES
 
     def counted(offset: int):
         if progress is None:
             return None
-        return lambda done, total: progress(offset + done, passes[0] * total)
+        return lambda done, total: progress(offset + done, (1 if keep else 2) * total)
 
     learned = RecordingLengths()
     kept: list[FusedChunk] = []
-    keep, size = True, 0
     for chunk in fuse_pass(counted(0)):
         learned.see(kernel_state())
         if keep:
@@ -165,7 +164,7 @@ def recording_lengths_pass(fuse_pass: Callable[[Callable | None], Iterator[Fused
             if size <= KEEP_BYTES:
                 kept.append(slim)
             else:  # too much to keep: fused a second time, only to be corrected
-                keep, kept, passes[0] = False, [], 2
+                keep, kept = False, []
     learned.see(kernel_state())
     lengths = learned.lengths()
     fix = amend() if amend is not None else None
