@@ -17,6 +17,11 @@ from .facing import label_facing, mirrored_by_feet, swap_rows, swap_sides
 
 __all__ = ["check_mirrored", "follow_walk", "mirror_held"]
 
+#: Ticks over which a young person's smoothed walk is scaled back up for its start from
+#: rest; past them the weight its ticks have had differs from 1 by under 1e-5 (at the
+#: default walk_smoothing, 0.2), so the correction is left out.
+YOUNG_WALK_TICKS = 60
+
 
 @njit(cache=True, no_cpython_wrapper=True)
 def follow_walk(p, tracks, labels, topology, params, dt):
@@ -64,7 +69,7 @@ def _evidence(p, tracks, people, labels, topology, params):
     # the smoothed walk starts from rest: over a young person's first ticks it is scaled
     # back up by the weight its ticks have had so far (as a running mean would)
     updates = people.frames[p] - 1
-    if 0 < updates < 60:
+    if 0 < updates < YOUNG_WALK_TICKS:
         weight = 1.0 - (1.0 - params.walk_smoothing) ** updates
         vx, vz = vx / weight, vz / weight
     speed = np.sqrt(vx * vx + vz * vz)
